@@ -1,0 +1,1 @@
+"""Sub-commands of the `catheter` CLI (see server/cli.py)."""
