@@ -1,0 +1,73 @@
+"""The simulated bench: plant, firmware on a pseudo-terminal, and a rendering camera.
+
+This is the only module that builds the simulator's internals. `open_session` uses it for the
+"simulated" backend and then drives it exactly like the real rig: over a serial device path
+and through camera frames read by the real tracker.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from hardware.camera import CameraCalibration, calibrate_from_board
+from hardware.camera.simulated import SimCameraConfig, SimulatedCamera
+from hardware.firmware import FirmwareEmulator
+from hardware.plant import PlantConfig, SimulatedPlant, load_plant_config
+from hardware.stage import LinearStage, StageConfig
+from hardware.version import software_version
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SimulatedBench:
+    """Everything the simulated rig is made of; `port` is the device path the driver opens."""
+
+    plant_config: PlantConfig
+    seed: int
+    plant: SimulatedPlant
+    firmware: FirmwareEmulator
+    camera: SimulatedCamera
+    calibration: CameraCalibration
+    port: str
+
+    @classmethod
+    def build(cls, config) -> SimulatedBench:
+        """Build from a RigConfig: one seed, split into independent SeedSequence streams."""
+        plant_config = load_plant_config(config.plant_config_path)
+        plant_seed, camera_seed = np.random.SeedSequence(config.seed).spawn(2)
+        plant = SimulatedPlant(plant_config, plant_seed)
+        stage = LinearStage(StageConfig())
+        firmware = FirmwareEmulator(plant, stage, config.limits)
+        port = firmware.start()
+        try:
+            camera = SimulatedCamera(plant.backbone_mm, SimCameraConfig(), camera_seed)
+            camera_matrix, dist_coeffs = camera.intrinsics()
+            from hardware.camera.calibration import BoardSpec
+
+            calibration = calibrate_from_board(
+                camera.calibration_board_frame(), BoardSpec(), camera_matrix, dist_coeffs
+            )
+        except Exception:
+            firmware.stop()
+            raise
+        log.info("simulated bench on %s (seed %d)", port, config.seed)
+        return cls(plant_config, config.seed, plant, firmware, camera, calibration, port)
+
+    def backbone_mm(self) -> np.ndarray:
+        return self.plant.backbone_mm()
+
+    def provenance(self) -> dict:
+        return {
+            "backend": "simulated",
+            "seed": self.seed,
+            "plant_config_hash": self.plant_config.config_hash(),
+            "plant_config": self.plant_config.model_dump(mode="json"),
+            "software_version": software_version(),
+        }
+
+    def close(self) -> None:
+        self.firmware.stop()
