@@ -10,9 +10,87 @@ The lifted dynamics are ``z[k+1] = A z[k] + B u_tilde[k]`` with
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
+
+from hardware.errors import ConsoleError
+
+
+class ModelInputError(ConsoleError, ValueError):
+    """An array handed to a model has the wrong shape or holds NaN/inf."""
+
+
+def as_features(a: np.ndarray, dim: int, name: str) -> np.ndarray:
+    """`a` as a float array whose last axis has `dim` entries, or ModelInputError."""
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != dim:
+        raise ModelInputError(f"{name} must have {dim} entries on its last axis, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ModelInputError(f"{name} holds NaN or inf: {arr.tolist()}")
+    return arr
+
+
+PROVENANCE_KEYS = ("dataset", "seed", "training", "software_version", "metrics")
+"""Manifest sections written by training (controllers.training), kept through save/load."""
+
+
+def model_manifest(model: Any, lifting: dict[str, Any]) -> dict[str, Any]:
+    """The manifest every model kind shares: kind, dims, columns, lifting, provenance."""
+    return {
+        "kind": model.kind,
+        "dims": {"n_state": model.n_state, "n_input": model.n_input,
+                 "n_lift": getattr(model, "n_lift", None)},
+        "state_columns": list(model.state_columns_),
+        "input_columns": list(model.input_columns_),
+        "lifting": lifting,
+        **model.provenance,
+    }
+
+
+def provenance_of(manifest: dict[str, Any]) -> dict[str, Any]:
+    """The provenance sections of a loaded manifest."""
+    return {k: manifest[k] for k in PROVENANCE_KEYS if k in manifest}
+
+
+@dataclass(frozen=True)
+class BoxScaler:
+    """Affine map of each feature's data box onto [-1, 1]: scaled = (raw - center) / half.
+
+    Networks and monomials see scaled values so that mm, deg and kPa weigh alike.
+    """
+
+    center: np.ndarray
+    half: np.ndarray
+
+    @classmethod
+    def fit(cls, data: np.ndarray) -> BoxScaler:
+        data = np.asarray(data, dtype=float)
+        low, high = data.min(axis=0), data.max(axis=0)
+        half = (high - low) / 2.0
+        # A constant feature keeps scale 1 so that it cannot blow up to inf.
+        return cls(center=(high + low) / 2.0, half=np.where(half > 1e-12, half, 1.0))
+
+    @classmethod
+    def scale_only(cls, data: np.ndarray) -> BoxScaler:
+        """Scale by the largest magnitude, no shift: keeps a linear input linear (LINK, B)."""
+        peak = np.abs(np.asarray(data, dtype=float)).max(axis=0)
+        return cls(center=np.zeros_like(peak), half=np.where(peak > 1e-12, peak, 1.0))
+
+    def transform(self, raw: np.ndarray) -> np.ndarray:
+        return (raw - self.center) / self.half
+
+    def inverse(self, scaled: np.ndarray) -> np.ndarray:
+        return scaled * self.half + self.center
+
+    def to_arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        return {f"{prefix}_center": np.asarray(self.center), f"{prefix}_half": self.half}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str) -> BoxScaler:
+        return cls(center=np.asarray(arrays[f"{prefix}_center"], dtype=float),
+                   half=np.asarray(arrays[f"{prefix}_half"], dtype=float))
 
 
 class LiftedLinearModel(ABC):
@@ -35,12 +113,12 @@ class LiftedLinearModel(ABC):
 
     @property
     @abstractmethod
-    def A(self) -> np.ndarray:
+    def A(self) -> np.ndarray:  # noqa: N802 (the paper's name)
         """(N, N) lifted state matrix."""
 
     @property
     @abstractmethod
-    def B(self) -> np.ndarray:
+    def B(self) -> np.ndarray:  # noqa: N802
         """(N, m) lifted input matrix."""
 
     @abstractmethod
@@ -84,12 +162,24 @@ class LiftedLinearModel(ABC):
         x0 is encoded once; each step's input is encoded with the decoded predicted state,
         as the MPC does (eq. 13 of the paper).
         """
-        x0 = np.asarray(x0, dtype=float).ravel()
-        U = np.atleast_2d(np.asarray(U, dtype=float))
-        z = self.lift(x0)
+        x0 = as_features(np.ravel(x0), self.n_state, "x0")
+        U = as_features(np.atleast_2d(U), self.n_input, "U")
+        return self.rollout(x0[None, :], U[None, :, :])[0]
+
+    def rollout(self, X0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Batched :meth:`predict`: X0 (B, n), U (B, K, m) -> X (B, K+1, n).
+
+        Evaluation runs every R-step window of a trial at once through this.
+        """
+        X0 = as_features(X0, self.n_state, "X0")
+        U = as_features(U, self.n_input, "U")
+        if X0.ndim != 2 or U.ndim != 3 or U.shape[0] != X0.shape[0]:
+            raise ModelInputError(f"rollout needs X0 (B, n) and U (B, K, m); got "
+                                  f"{X0.shape} and {U.shape}")
+        A_T, B_T = self.A.T, self.B.T
+        z = self.lift(X0)
         states = [self.decode_state(z)]
-        for u in U:
-            u_tilde = self.encode_input(states[-1], u)
-            z = self.A @ z + self.B @ u_tilde
+        for k in range(U.shape[1]):
+            z = z @ A_T + self.encode_input(states[-1], U[:, k]) @ B_T
             states.append(self.decode_state(z))
-        return np.vstack(states)
+        return np.stack(states, axis=1)

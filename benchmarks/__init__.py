@@ -1,0 +1,1 @@
+"""Measured speed against baselines; run all with `make bench` (python -m benchmarks)."""

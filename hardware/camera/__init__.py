@@ -1,0 +1,37 @@
+"""The overhead camera: frame sources, calibration and the marker tracker.
+
+The simulated renderer lives in ``hardware.camera.simulated`` and is deliberately not
+re-exported: only ``hardware.bench`` builds it, so nothing above ``hardware`` can depend on
+the simulator.
+"""
+
+from hardware.camera.calibration import (
+    BoardSpec,
+    CalibrationError,
+    CameraCalibration,
+    calibrate_from_board,
+)
+from hardware.camera.frames import FrameError, FrameSource, OpenCVFrameSource, check_frame
+from hardware.camera.tracker import (
+    MARKER_NAMES,
+    HsvRange,
+    MarkerGeometryError,
+    MarkerSpec,
+    MarkerTracker,
+)
+
+__all__ = [
+    "MARKER_NAMES",
+    "BoardSpec",
+    "CalibrationError",
+    "CameraCalibration",
+    "FrameError",
+    "FrameSource",
+    "HsvRange",
+    "MarkerGeometryError",
+    "MarkerSpec",
+    "MarkerTracker",
+    "OpenCVFrameSource",
+    "calibrate_from_board",
+    "check_frame",
+]

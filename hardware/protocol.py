@@ -1,0 +1,276 @@
+"""The rig's serial line protocol: framing, sequence numbers, CRC-8 and the message fields.
+
+One module is the single source of the wire format for both ends (the driver and the simulated
+firmware), so they cannot drift apart. docs/protocol.md is the human-readable specification.
+
+A line is ``<seq> <WORD> [<word> ...]*<CC>\\n``: ASCII words separated by single spaces, then
+``*`` and the CRC-8 of every byte before the ``*`` as two upper-case hex digits. Replies echo
+the request's ``seq`` and start with ``OK`` or ``ERR <code>``; seq 0 is reserved for error
+replies to lines whose seq cannot be trusted (bad checksum, malformed frame).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import IntEnum, StrEnum
+
+from hardware.errors import ConsoleError, ProtocolError
+
+PROTOCOL_VERSION = 1
+MAX_REQUEST_BYTES = 96  # the Arduino's receive buffer, newline included
+MAX_REPLY_BYTES = 192
+SEQ_MIN, SEQ_MAX = 1, 9999
+UNTRUSTED_SEQ = 0
+MAX_TICK_MS = 10_000
+
+
+class ChecksumError(ProtocolError):
+    """A line's CRC-8 does not match its contents (garbled in transit)."""
+
+
+class MalformedLineError(ProtocolError):
+    """A line breaks the framing rules: no newline, no checksum, bad bytes, too long."""
+
+
+class CommandArgumentError(ConsoleError, ValueError):
+    """A command argument cannot be sent: wrong count, not finite, or out of the wire's range."""
+
+
+class Verb(StrEnum):
+    """Every command the firmware knows. TICK exists only on the simulator."""
+
+    VERSION = "VERSION"
+    STATUS = "STATUS"
+    PSET = "PSET"
+    PREAD = "PREAD"
+    MOVE = "MOVE"
+    HOME = "HOME"
+    SREAD = "SREAD"
+    VENT = "VENT"
+    RESET = "RESET"
+    TICK = "TICK"
+
+
+class ErrorCode(IntEnum):
+    """The code after ``ERR`` in an error reply."""
+
+    CHECKSUM = 1
+    MALFORMED = 2
+    UNKNOWN_COMMAND = 3
+    BAD_ARGUMENT = 4
+    LIMIT_EXCEEDED = 5
+    ESTOP_LATCHED = 6
+    BUSY = 7
+    NOT_HOMED = 8
+    INTERNAL = 9
+
+
+def _crc8_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8 = _crc8_table()
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8/SMBUS (poly 0x07, init 0, no reflection): cheap on an Uno, catches bit flips."""
+    crc = 0
+    for byte in data:
+        crc = _CRC8[crc ^ byte]
+    return crc
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One decoded line: its sequence number and the words after it."""
+
+    seq: int
+    words: tuple[str, ...]
+
+
+def _check_word(word: str) -> None:
+    if not word or any(c in " *" or not 0x21 <= ord(c) <= 0x7E for c in word):
+        raise CommandArgumentError(f"protocol word {word!r} is empty or holds a space, '*' or "
+                                   "a non-printable character")
+
+
+def encode_frame(seq: int, words: Sequence[str], max_bytes: int = MAX_REPLY_BYTES) -> bytes:
+    """The framed line for `words`, checksum and newline included."""
+    if not UNTRUSTED_SEQ <= seq <= SEQ_MAX:
+        raise CommandArgumentError(f"sequence number {seq} outside 0..{SEQ_MAX}")
+    for word in words:
+        _check_word(word)
+    body = " ".join((str(seq), *words)).encode("ascii")
+    line = body + b"*%02X\n" % crc8(body)
+    if len(line) > max_bytes:
+        raise CommandArgumentError(f"line of {len(line)} bytes exceeds {max_bytes}: {line!r}")
+    return line
+
+
+def decode_frame(line: bytes, max_bytes: int = MAX_REPLY_BYTES) -> Frame:
+    """Parse one line (newline included); ProtocolError subclasses name what is wrong."""
+    if not line.endswith(b"\n"):
+        raise MalformedLineError(f"partial line, no newline: {line[:max_bytes]!r}")
+    if len(line) > max_bytes:
+        raise MalformedLineError(f"line of {len(line)} bytes exceeds {max_bytes}")
+    text = line[:-2] if line.endswith(b"\r\n") else line[:-1]
+    for column, byte in enumerate(text):
+        if not 0x20 <= byte <= 0x7E:
+            raise MalformedLineError(f"non-printable byte 0x{byte:02X} at column {column}: "
+                                     f"{line!r}")
+    body, star, checksum = text.rpartition(b"*")
+    if not star:
+        raise MalformedLineError(f"no '*' checksum field (truncated line?): {line!r}")
+    if len(checksum) != 2 or any(c not in b"0123456789ABCDEF" for c in checksum):
+        raise MalformedLineError(f"checksum field {checksum.decode()!r} is not two upper-case "
+                                 f"hex digits (truncated line?): {line!r}")
+    computed = crc8(body)
+    if int(checksum, 16) != computed:
+        raise ChecksumError(f"checksum mismatch: line says {checksum.decode()}, computed "
+                            f"{computed:02X}: {line!r}")
+    words = body.decode("ascii").split(" ")
+    if b"*" in body or any(not w for w in words):
+        raise MalformedLineError(f"empty field or stray '*' in {line!r}")
+    if len(words) < 2:
+        raise MalformedLineError(f"no command word after the sequence number: {line!r}")
+    seq_text = words[0]
+    if not seq_text.isdigit() or not UNTRUSTED_SEQ <= int(seq_text) <= SEQ_MAX:
+        raise MalformedLineError(f"sequence number {seq_text!r} is not an integer in "
+                                 f"0..{SEQ_MAX}")
+    return Frame(int(seq_text), tuple(words[1:]))
+
+
+@dataclass(frozen=True, slots=True)
+class Reply:
+    """A decoded reply: OK with values, or ERR with a code and the firmware's message."""
+
+    seq: int
+    values: tuple[str, ...] = ()
+    code: ErrorCode | None = None
+    message: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.code is None
+
+    @classmethod
+    def error(cls, seq: int, code: ErrorCode, message: str) -> Reply:
+        """An error reply; the message is made wire-safe (printable, no '*', bounded)."""
+        safe = "".join(c if 0x21 <= ord(c) <= 0x7E and c != "*" else " " for c in message)
+        return cls(seq, (), code, " ".join(safe.split())[:120] or code.name)
+
+    def encode(self) -> bytes:
+        if self.code is None:
+            return encode_frame(self.seq, ("OK", *self.values))
+        return encode_frame(self.seq, ("ERR", str(int(self.code)), *self.message.split()))
+
+    @classmethod
+    def decode(cls, line: bytes) -> Reply:
+        frame = decode_frame(line, MAX_REPLY_BYTES)
+        head, rest = frame.words[0], frame.words[1:]
+        if head == "OK":
+            return cls(frame.seq, rest)
+        if head == "ERR" and rest and rest[0].isdigit():
+            try:
+                code = ErrorCode(int(rest[0]))
+            except ValueError as e:
+                raise MalformedLineError(f"unknown error code {rest[0]} in {line!r}") from e
+            return cls(frame.seq, (), code, " ".join(rest[1:]))
+        raise MalformedLineError(f"reply is neither 'OK ...' nor 'ERR <code> ...': {line!r}")
+
+
+def format_number(value: float, decimals: int) -> str:
+    """A finite number with a fixed number of decimals, as it travels on the wire."""
+    if not math.isfinite(value):
+        raise CommandArgumentError(f"cannot send a non-finite number: {value}")
+    return f"{value:.{decimals}f}"
+
+
+def parse_number(word: str, name: str) -> float:
+    """A finite decimal number; ProtocolError names the field (float() would take 'nan')."""
+    if not word or word.strip("+-.0123456789") or word.count(".") > 1:
+        raise MalformedLineError(f"field {name} is not a decimal number: {word!r}")
+    try:
+        return float(word)
+    except ValueError as e:
+        raise MalformedLineError(f"field {name} is not a decimal number: {word!r}") from e
+
+
+def parse_flag(word: str, name: str) -> bool:
+    if word not in ("0", "1"):
+        raise MalformedLineError(f"field {name} must be 0 or 1, got {word!r}")
+    return word == "1"
+
+
+def expect_count(values: Sequence[str], count: int, what: str) -> None:
+    if len(values) != count:
+        raise MalformedLineError(f"{what} needs {count} fields, got {len(values)}: "
+                                 f"{' '.join(values)!r}")
+
+
+KPA_DECIMALS, MM_DECIMALS, S_DECIMALS = 3, 4, 3
+
+
+@dataclass(frozen=True, slots=True)
+class StageState:
+    """SREAD: the firmware's step-counter position, its target, and the motion flags."""
+
+    position_mm: float
+    target_mm: float
+    moving: bool
+    homed: bool
+
+    def to_words(self) -> tuple[str, ...]:
+        return (format_number(self.position_mm, MM_DECIMALS),
+                format_number(self.target_mm, MM_DECIMALS),
+                str(int(self.moving)), str(int(self.homed)))
+
+    @classmethod
+    def from_words(cls, values: Sequence[str]) -> StageState:
+        expect_count(values, 4, "SREAD reply")
+        return cls(parse_number(values[0], "position_mm"), parse_number(values[1], "target_mm"),
+                   parse_flag(values[2], "moving"), parse_flag(values[3], "homed"))
+
+
+@dataclass(frozen=True, slots=True)
+class FirmwareStatus:
+    """STATUS: latch and stage flags, firmware clock, stage position, m targets, m pressures."""
+
+    estop_latched: bool
+    stage_homed: bool
+    stage_moving: bool
+    time_s: float
+    stage_mm: float
+    targets_kpa: tuple[float, ...]
+    pressures_kpa: tuple[float, ...]
+
+    @property
+    def n_chambers(self) -> int:
+        return len(self.targets_kpa)
+
+    def to_words(self) -> tuple[str, ...]:
+        return (str(int(self.estop_latched)), str(int(self.stage_homed)),
+                str(int(self.stage_moving)), format_number(self.time_s, S_DECIMALS),
+                format_number(self.stage_mm, MM_DECIMALS), str(self.n_chambers),
+                *(format_number(q, KPA_DECIMALS) for q in self.targets_kpa),
+                *(format_number(p, KPA_DECIMALS) for p in self.pressures_kpa))
+
+    @classmethod
+    def from_words(cls, values: Sequence[str]) -> FirmwareStatus:
+        if len(values) < 6 or not values[5].isdigit() or int(values[5]) < 1:
+            raise MalformedLineError(f"STATUS reply needs 6 fields and a chamber count >= 1: "
+                                     f"{' '.join(values)!r}")
+        m = int(values[5])
+        expect_count(values, 6 + 2 * m, "STATUS reply")
+        kpa = [parse_number(w, "pressure_kpa") for w in values[6:]]
+        return cls(parse_flag(values[0], "estop"), parse_flag(values[1], "homed"),
+                   parse_flag(values[2], "moving"), parse_number(values[3], "time_s"),
+                   parse_number(values[4], "stage_mm"), tuple(kpa[:m]), tuple(kpa[m:]))

@@ -1,0 +1,78 @@
+"""Repository functions for jobs: the durable record of what the worker was asked to do."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from server.db.tables import JobRow, TrialRow, utc_now
+from server.errors import NotFoundError
+
+UNFINISHED = ("queued", "running")
+FINISHED = ("succeeded", "failed", "cancelled")
+
+
+def create_job(session: Session, kind: str, params: dict[str, Any], operator: str) -> JobRow:
+    row = JobRow(kind=kind, state="queued", progress=0.0, message="queued", params=params,
+                 result=None, error=None, operator=operator)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def get_job(session: Session, job_id: int) -> JobRow:
+    row = session.get(JobRow, job_id)
+    if row is None:
+        raise NotFoundError(f"no job with id {job_id}")
+    return row
+
+
+def list_jobs(
+    session: Session, state: str | None = None, offset: int = 0, limit: int = 50
+) -> tuple[list[JobRow], int]:
+    query = select(JobRow)
+    if state is not None:
+        query = query.where(JobRow.state == state)
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = session.scalars(query.order_by(JobRow.id.desc()).offset(offset).limit(limit))
+    return list(rows), total
+
+
+def update_job(session: Session, job_id: int, **fields: Any) -> JobRow:
+    row = get_job(session, job_id)
+    for name, value in fields.items():
+        setattr(row, name, value)
+    session.flush()
+    return row
+
+
+def mark_running(session: Session, job_id: int) -> JobRow:
+    return update_job(session, job_id, state="running", started_at=utc_now(),
+                      message="running")
+
+
+def mark_finished(
+    session: Session, job_id: int, state: str, *, message: str,
+    result: dict[str, Any] | None = None, error: str | None = None,
+) -> JobRow:
+    if state not in FINISHED:
+        raise ValueError(f"{state!r} is not a final job state")
+    progress = 1.0 if state == "succeeded" else get_job(session, job_id).progress
+    return update_job(session, job_id, state=state, finished_at=utc_now(), message=message,
+                      result=result, error=error, progress=progress)
+
+
+def fail_unfinished(session: Session, reason: str) -> int:
+    """Jobs and trials left open by a previous process end as failed; returns how many jobs."""
+    now = utc_now()
+    jobs = session.execute(
+        update(JobRow).where(JobRow.state.in_(UNFINISHED))
+        .values(state="failed", error=reason, message=reason, finished_at=now)
+    )
+    session.execute(
+        update(TrialRow).where(TrialRow.status == "running")
+        .values(status="failed", error=reason, finished_at=now)
+    )
+    return jobs.rowcount or 0

@@ -1,0 +1,83 @@
+"""Repository functions for trials and their samples; each sample is its own commit."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import Select, func, select
+from sqlalchemy.orm import Session, selectinload
+
+from server.db.tables import TrialRow, TrialSampleRow
+from server.errors import NotFoundError
+
+
+@dataclass(frozen=True)
+class TrialFilter:
+    """Which trials to list; every field that is None matches everything."""
+
+    since: datetime | None = None
+    until: datetime | None = None
+    controller: str | None = None
+    model_id: int | None = None
+    status: str | None = None
+    experiment: str | None = None
+
+    def apply(self, query: Select) -> Select:
+        if self.since is not None:
+            query = query.where(TrialRow.started_at >= self.since)
+        if self.until is not None:
+            query = query.where(TrialRow.started_at < self.until)
+        for name in ("controller", "model_id", "status", "experiment"):
+            value = getattr(self, name)
+            if value is not None:
+                query = query.where(getattr(TrialRow, name) == value)
+        return query
+
+
+def create_trial(session: Session, **fields: Any) -> TrialRow:
+    row = TrialRow(status="running", **fields)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def add_sample(session: Session, trial_id: int, seq: int, **fields: Any) -> TrialSampleRow:
+    row = TrialSampleRow(trial_id=trial_id, seq=seq, **fields)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def finish_trial(session: Session, trial_id: int, **fields: Any) -> TrialRow:
+    row = get_trial(session, trial_id)
+    for name, value in fields.items():
+        setattr(row, name, value)
+    session.flush()
+    return row
+
+
+def get_trial(session: Session, trial_id: int, with_samples: bool = False) -> TrialRow:
+    query = select(TrialRow).where(TrialRow.id == trial_id)
+    if with_samples:
+        query = query.options(selectinload(TrialRow.samples))
+    row = session.scalar(query)
+    if row is None:
+        raise NotFoundError(f"no trial with id {trial_id}")
+    return row
+
+
+def list_trials(
+    session: Session, where: TrialFilter, offset: int = 0, limit: int = 50
+) -> tuple[list[TrialRow], int]:
+    query = where.apply(select(TrialRow))
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = session.scalars(query.order_by(TrialRow.id.desc()).offset(offset).limit(limit))
+    return list(rows), total
+
+
+def finished_trials(session: Session, where: TrialFilter) -> list[TrialRow]:
+    """Trials that reached a final pose (what the summary tables aggregate), oldest first."""
+    query = where.apply(select(TrialRow)).where(TrialRow.position_error_mm.is_not(None))
+    return list(session.scalars(query.order_by(TrialRow.id)))

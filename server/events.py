@@ -1,0 +1,92 @@
+"""A small thread-safe publish/subscribe bus for the live stream (SSE, WebSocket, scene).
+
+The worker thread publishes; each subscriber has its own bounded queue, so a slow client
+loses its oldest events instead of holding up the worker.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+DEFAULT_QUEUE_SIZE = 1000
+
+
+@dataclass(frozen=True)
+class Event:
+    """One message: `type` (job, sample, estop, trial) and a JSON-ready `data` dict."""
+
+    type: str
+    data: dict[str, Any]
+    time_unix_s: float = field(default_factory=time.time)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"type": self.type, "time_unix_s": self.time_unix_s, **self.data}
+
+
+class Subscription:
+    """A subscriber's queue; `drain()` never blocks, `get(timeout_s)` waits for one event."""
+
+    def __init__(self, maxsize: int) -> None:
+        self._queue: queue.Queue[Event] = queue.Queue(maxsize)
+        self.dropped = 0
+
+    def put(self, event: Event) -> None:
+        while True:
+            try:
+                self._queue.put_nowait(event)
+                return
+            except queue.Full:
+                try:
+                    self._queue.get_nowait()
+                    self.dropped += 1
+                except queue.Empty:
+                    pass
+
+    def get(self, timeout_s: float) -> Event | None:
+        try:
+            return self._queue.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> list[Event]:
+        events = []
+        while True:
+            try:
+                events.append(self._queue.get_nowait())
+            except queue.Empty:
+                return events
+
+
+class EventBus:
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._subscribers: list[Subscription] = []
+
+    def publish(self, type_: str, **data: Any) -> None:
+        event = Event(type_, data)
+        with self._lock:
+            subscribers = list(self._subscribers)
+        for subscription in subscribers:
+            subscription.put(event)
+
+    @contextmanager
+    def subscribe(self, maxsize: int = DEFAULT_QUEUE_SIZE) -> Iterator[Subscription]:
+        subscription = Subscription(maxsize)
+        with self._lock:
+            self._subscribers.append(subscription)
+        try:
+            yield subscription
+        finally:
+            with self._lock:
+                self._subscribers.remove(subscription)
+            if subscription.dropped:
+                log.info("a stream subscriber lost %d events", subscription.dropped)

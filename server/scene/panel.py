@@ -1,0 +1,258 @@
+"""The console's GUI panel: target, controller and model, imaging budget, Go, Cancel, E-stop.
+
+Callbacks are plain functions, so viser runs them in its thread pool; each one only reads
+the panel's own state and calls the backend, which enqueues work for the worker thread
+and returns at once. Nothing here touches the hardware.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable
+
+import numpy as np
+import viser
+
+from hardware.errors import ConsoleError
+from server.scene.backend import (
+    ModelChoice,
+    SceneBackend,
+    SceneState,
+    TargetPose,
+    TrialOutcome,
+)
+from server.scene.picking import Pick, Picker, stage_offset_for
+
+log = logging.getLogger(__name__)
+
+# Which model kind each controller runs on (build_controller's methods, paper Tables I/II).
+CONTROLLER_MODEL_KIND = {
+    "nnkm": "nink",
+    "lnkm": "link",
+    "mbkm": "mbkm",
+    "ssm": "ssm",
+    "pcc": "pcc",
+}
+NO_MODEL = "(no model)"
+NO_CONTROLLER = "(no controller)"
+
+
+def _fmt(value: float | None, unit: str, digits: int = 1) -> str:
+    return "-" if value is None else f"{value:.{digits}f} {unit}"
+
+
+def _fmt_target(t: TargetPose) -> str:
+    theta = "any" if t.theta_deg is None else f"{t.theta_deg:.1f} deg"
+    return f"x {t.x_mm:.1f} mm, y {t.y_mm:.1f} mm, theta {theta}"
+
+
+def status_markdown(state: SceneState, target: TargetPose | None) -> str:
+    """The live status box: pose, pressures, stage, job and the error to the target."""
+    lines = []
+    if not state.connected:
+        lines.append("**Rig: disconnected**")
+    if state.estop_latched:
+        lines.append("**E-STOP LATCHED**: reset before the next job")
+    p = state.pose
+    lines.append(
+        "Pose: -" if p is None
+        else f"Pose: x {p.x_mm:.1f} mm, y {p.y_mm:.1f} mm, theta {p.theta_deg:.1f} deg"
+    )
+    kpa = ", ".join(f"{v:.1f}" for v in state.pressures_kpa) or "-"
+    lines.append(f"Pressures: {kpa} kPa; stage {state.stage_mm:.1f} mm")
+    if p is not None and target is not None:
+        err = math.hypot(p.x_mm - target.x_mm, p.y_mm - target.y_mm)
+        text = f"Error to target: {err:.1f} mm"
+        if target.theta_deg is not None:
+            text += f", {abs(p.theta_deg - target.theta_deg):.1f} deg"
+        lines.append(text)
+    job = state.active_job
+    if job is not None:
+        progress = "" if job.progress is None else f" {100.0 * job.progress:.0f}%"
+        lines.append(f"Job {job.job_id}: {job.status}{progress} ({job.controller})")
+    return "  \n".join(lines)
+
+
+def trial_markdown(last: TrialOutcome | None) -> str:
+    if last is None:
+        return "No trial yet."
+    f = last.final_pose
+    final = "-" if f is None else f"x {f.x_mm:.1f}, y {f.y_mm:.1f} mm, {f.theta_deg:.1f} deg"
+    return "  \n".join(
+        [
+            f"Trial {last.trial_id}: **{last.status}** ({last.controller}, "
+            f"{last.model_id or 'no model'})",
+            f"Target: {_fmt_target(last.target)}",
+            f"Final: {final}",
+            f"Error: {_fmt(last.position_error_mm, 'mm')}, "
+            f"{_fmt(last.orientation_error_deg, 'deg')}",
+            f"Time to stable: {_fmt(last.time_to_stable_s, 's')}",
+        ]
+    )
+
+
+class ControlPanel:
+    """GUI elements, the selected target, and the callbacks that feed the backend."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        backend: SceneBackend,
+        picker: Picker,
+        on_target: Callable[[TargetPose | None], None],
+        max_stage_offset_mm: float,
+    ) -> None:
+        self._backend = backend
+        self._picker = picker
+        self._on_target = on_target
+        self._max_offset = max_stage_offset_mm
+        self._lock = threading.Lock()
+        self._target: TargetPose | None = None
+        self._workspace: np.ndarray | None = None
+        self._active_job: int | None = None
+        self._models: list[ModelChoice] = []
+        gui = server.gui
+        gui.configure_theme(show_share_button=False, control_width="medium")
+        gui.set_panel_label("Catheter console")
+        with gui.add_folder("Target"):
+            self.target_md = gui.add_markdown("Click the table or the phantom to set a target.")
+            self.auto_offset = gui.add_checkbox("Auto stage offset", True)
+            self.stage_offset = gui.add_number(
+                "Stage offset (mm)", 0.0, min=0.0, max=max_stage_offset_mm, step=0.5
+            )
+        with gui.add_folder("Job"):
+            self.controller = gui.add_dropdown("Controller", [NO_CONTROLLER])
+            self.model = gui.add_dropdown("Model", [NO_MODEL])
+            self.imaging_budget = gui.add_number("Imaging budget", 0, min=0, max=50, step=1)
+            self.go = gui.add_button("Go", color="green")
+            self.cancel = gui.add_button("Cancel")
+            self.message_md = gui.add_markdown("")
+        self.estop = gui.add_button("E-STOP", color="red")
+        self.reset_estop = gui.add_button("Reset e-stop", color="gray")
+        with gui.add_folder("Status"):
+            self.status_md = gui.add_markdown("Waiting for the rig...")
+        with gui.add_folder("Last trial"):
+            self.trial_md = gui.add_markdown(trial_markdown(None))
+        self.go.on_click(lambda _: self.submit())
+        self.cancel.on_click(lambda _: self.cancel_job())
+        self.estop.on_click(lambda _: self._call("E-stop", self._backend.estop))
+        self.reset_estop.on_click(
+            lambda _: self._call("Reset e-stop", self._backend.reset_estop)
+        )
+        self.controller.on_update(lambda _: self._filter_models())
+        server.scene.on_click()(lambda event: self.click(event.ray_origin, event.ray_direction))
+
+    # ----------------------------------------------------------------- actions
+    def selected_target(self) -> TargetPose | None:
+        with self._lock:
+            return self._target
+
+    def click(self, ray_origin: tuple[float, ...], ray_direction: tuple[float, ...]) -> None:
+        """A click ray from a client: pick a target and suggest the stage offset."""
+        pick = self._picker.pick(np.asarray(ray_origin), np.asarray(ray_direction))
+        if pick is None:
+            self.message_md.content = "The click missed the table and the phantom."
+            return
+        self.set_target(pick)
+
+    def set_target(self, pick: Pick) -> None:
+        with self._lock:
+            self._target = pick.target
+            workspace = self._workspace
+        text = f"**Target** ({pick.source}): {_fmt_target(pick.target)}"
+        if self.auto_offset.value:
+            dx = stage_offset_for(pick.target, workspace, self._max_offset)
+            if dx is not None:
+                self.stage_offset.value = dx
+            elif workspace is not None:
+                text += "  \nOutside the workspace even with the stage fully advanced."
+        self.target_md.content = text
+        self._on_target(pick.target)
+
+    def submit(self) -> int | None:
+        target = self.selected_target()
+        if target is None:
+            self.message_md.content = "Click a target first."
+            return None
+        controller = self.controller.value
+        model = self.model.value
+        if controller == NO_CONTROLLER:
+            self.message_md.content = "No controller is available."
+            return None
+        if model == NO_MODEL:
+            self.message_md.content = f"No model is available for {controller}."
+            return None
+        try:
+            job_id = self._backend.submit_job(
+                target_x_mm=target.x_mm,
+                target_y_mm=target.y_mm,
+                target_theta_deg=target.theta_deg,
+                controller=controller,
+                model_id=model,
+                imaging_budget=int(self.imaging_budget.value),
+                stage_offset_mm=float(self.stage_offset.value),
+            )
+        except ConsoleError as e:
+            log.info("scene job refused: %s", e)
+            self.message_md.content = f"Refused: {e}"
+            return None
+        with self._lock:
+            self._active_job = job_id
+        self.message_md.content = f"Job {job_id} queued."
+        log.info("scene queued job %s to %s", job_id, _fmt_target(target))
+        return job_id
+
+    def cancel_job(self) -> None:
+        with self._lock:
+            job_id = self._active_job
+        if job_id is None:
+            self.message_md.content = "No job to cancel."
+            return
+        self._call(f"Cancel job {job_id}", lambda: self._backend.cancel_job(job_id))
+
+    def _call(self, what: str, action: Callable[[], None]) -> None:
+        try:
+            action()
+        except ConsoleError as e:
+            self.message_md.content = f"{what} failed: {e}"
+            return
+        self.message_md.content = f"{what}: done."
+
+    # ----------------------------------------------------------------- refresh
+    def refresh(self, state: SceneState, last: TrialOutcome | None) -> None:
+        """Called by the refresh loop with the latest snapshot."""
+        with self._lock:
+            self._workspace = state.workspace_boundary_mm
+            if state.active_job is not None:
+                self._active_job = state.active_job.job_id
+            target = self._target
+        _set_if_changed(self.status_md, status_markdown(state, target))
+        _set_if_changed(self.trial_md, trial_markdown(last))
+
+    def refresh_choices(self) -> None:
+        """Reload the controller and model lists from the backend."""
+        controllers = self._backend.list_controllers() or [NO_CONTROLLER]
+        models = self._backend.list_models()
+        with self._lock:
+            changed = models != self._models
+            self._models = models
+        if tuple(controllers) != self.controller.options:
+            self.controller.options = controllers
+            changed = True
+        if changed:
+            self._filter_models()
+
+    def _filter_models(self) -> None:
+        with self._lock:
+            models = list(self._models)
+        kind = CONTROLLER_MODEL_KIND.get(self.controller.value)
+        ids = [m.model_id for m in models if kind is None or m.kind == kind] or [NO_MODEL]
+        if tuple(ids) != self.model.options:
+            self.model.options = ids
+
+
+def _set_if_changed(handle: viser.GuiMarkdownHandle, content: str) -> None:
+    if handle.content != content:
+        handle.content = content
