@@ -23,14 +23,23 @@ MAX_REQUEST_BYTES = 96  # the Arduino's receive buffer, newline included
 MAX_REPLY_BYTES = 192
 SEQ_MIN, SEQ_MAX = 1, 9999
 UNTRUSTED_SEQ = 0
-MAX_TICK_MS = 10_000
+MAX_TICK_MS = 1_000  # one TICK stays short, so a VENT from another thread waits little
 
 
-class ChecksumError(ProtocolError):
+class LineError(ProtocolError):
+    """A line that cannot be read; `reason` says why without quoting the line (the firmware
+    sends it back in its ERR reply), the message adds the offending bytes for the logs."""
+
+    def __init__(self, reason: str, line: bytes | None = None) -> None:
+        super().__init__(reason if line is None else f"{reason}: {line!r}")
+        self.reason = reason
+
+
+class ChecksumError(LineError):
     """A line's CRC-8 does not match its contents (garbled in transit)."""
 
 
-class MalformedLineError(ProtocolError):
+class MalformedLineError(LineError):
     """A line breaks the framing rules: no newline, no checksum, bad bytes, too long."""
 
 
@@ -118,33 +127,32 @@ def encode_frame(seq: int, words: Sequence[str], max_bytes: int = MAX_REPLY_BYTE
 def decode_frame(line: bytes, max_bytes: int = MAX_REPLY_BYTES) -> Frame:
     """Parse one line (newline included); ProtocolError subclasses name what is wrong."""
     if not line.endswith(b"\n"):
-        raise MalformedLineError(f"partial line, no newline: {line[:max_bytes]!r}")
+        raise MalformedLineError("partial line, no newline", line[:max_bytes])
     if len(line) > max_bytes:
         raise MalformedLineError(f"line of {len(line)} bytes exceeds {max_bytes}")
     text = line[:-2] if line.endswith(b"\r\n") else line[:-1]
     for column, byte in enumerate(text):
         if not 0x20 <= byte <= 0x7E:
-            raise MalformedLineError(f"non-printable byte 0x{byte:02X} at column {column}: "
-                                     f"{line!r}")
+            raise MalformedLineError(f"non-printable byte 0x{byte:02X} at column {column}", line)
     body, star, checksum = text.rpartition(b"*")
     if not star:
-        raise MalformedLineError(f"no '*' checksum field (truncated line?): {line!r}")
+        raise MalformedLineError("no checksum field (truncated line?)", line)
     if len(checksum) != 2 or any(c not in b"0123456789ABCDEF" for c in checksum):
-        raise MalformedLineError(f"checksum field {checksum.decode()!r} is not two upper-case "
-                                 f"hex digits (truncated line?): {line!r}")
+        raise MalformedLineError("checksum field is not two upper-case hex digits (truncated "
+                                 "line?)", line)
     computed = crc8(body)
     if int(checksum, 16) != computed:
         raise ChecksumError(f"checksum mismatch: line says {checksum.decode()}, computed "
-                            f"{computed:02X}: {line!r}")
+                            f"{computed:02X}", line)
     words = body.decode("ascii").split(" ")
     if b"*" in body or any(not w for w in words):
-        raise MalformedLineError(f"empty field or stray '*' in {line!r}")
+        raise MalformedLineError("empty field or stray asterisk", line)
     if len(words) < 2:
-        raise MalformedLineError(f"no command word after the sequence number: {line!r}")
+        raise MalformedLineError("no command word after the sequence number", line)
     seq_text = words[0]
     if not seq_text.isdigit() or not UNTRUSTED_SEQ <= int(seq_text) <= SEQ_MAX:
         raise MalformedLineError(f"sequence number {seq_text!r} is not an integer in "
-                                 f"0..{SEQ_MAX}")
+                                 f"0..{SEQ_MAX}", line)
     return Frame(int(seq_text), tuple(words[1:]))
 
 
@@ -182,9 +190,9 @@ class Reply:
             try:
                 code = ErrorCode(int(rest[0]))
             except ValueError as e:
-                raise MalformedLineError(f"unknown error code {rest[0]} in {line!r}") from e
+                raise MalformedLineError(f"unknown error code {rest[0]}", line) from e
             return cls(frame.seq, (), code, " ".join(rest[1:]))
-        raise MalformedLineError(f"reply is neither 'OK ...' nor 'ERR <code> ...': {line!r}")
+        raise MalformedLineError("reply is neither 'OK ...' nor 'ERR <code> ...'", line)
 
 
 def format_number(value: float, decimals: int) -> str:
@@ -204,6 +212,13 @@ def parse_number(word: str, name: str) -> float:
         raise MalformedLineError(f"field {name} is not a decimal number: {word!r}") from e
 
 
+def parse_int(word: str, name: str, low: int, high: int) -> int:
+    """A decimal integer in ``low..high`` (no sign, no leading '+')."""
+    if not word.isdigit() or not low <= int(word) <= high:
+        raise MalformedLineError(f"field {name} must be an integer in {low}..{high}, got {word!r}")
+    return int(word)
+
+
 def parse_flag(word: str, name: str) -> bool:
     if word not in ("0", "1"):
         raise MalformedLineError(f"field {name} must be 0 or 1, got {word!r}")
@@ -217,6 +232,63 @@ def expect_count(values: Sequence[str], count: int, what: str) -> None:
 
 
 KPA_DECIMALS, MM_DECIMALS, S_DECIMALS = 3, 4, 3
+
+
+def format_values(values: Sequence[float], decimals: int) -> tuple[str, ...]:
+    return tuple(format_number(float(v), decimals) for v in values)
+
+
+def parse_values(values: Sequence[str], count: int, name: str) -> tuple[float, ...]:
+    """Exactly `count` decimal numbers (one per chamber, say)."""
+    expect_count(values, count, name)
+    return tuple(parse_number(w, name) for w in values)
+
+
+def next_seq(seq: int) -> int:
+    """The sequence number after `seq`: SEQ_MIN..SEQ_MAX, wrapping (0 is never used)."""
+    return SEQ_MIN if seq >= SEQ_MAX or seq < SEQ_MIN else seq + 1
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    """A host -> firmware line: ``<seq> <VERB> [args]``; the verb stays a str so the firmware
+    can answer an unknown one with UNKNOWN_COMMAND and the request's own seq."""
+
+    seq: int
+    verb: str
+    args: tuple[str, ...] = ()
+
+    def encode(self) -> bytes:
+        if not SEQ_MIN <= self.seq <= SEQ_MAX:
+            raise CommandArgumentError(f"request sequence number {self.seq} outside "
+                                       f"{SEQ_MIN}..{SEQ_MAX}")
+        return encode_frame(self.seq, (self.verb, *self.args), MAX_REQUEST_BYTES)
+
+    @classmethod
+    def decode(cls, line: bytes) -> Request:
+        frame = decode_frame(line, MAX_REQUEST_BYTES)
+        if frame.seq < SEQ_MIN:
+            raise MalformedLineError(f"request sequence number {frame.seq} is reserved for "
+                                     "error replies", line)
+        return cls(frame.seq, frame.words[0], frame.words[1:])
+
+
+@dataclass(frozen=True, slots=True)
+class FirmwareInfo:
+    """VERSION: who answers, which protocol it speaks, and how many chambers it drives."""
+
+    firmware_id: str
+    protocol_version: int
+    n_chambers: int
+
+    def to_words(self) -> tuple[str, ...]:
+        return (self.firmware_id, str(self.protocol_version), str(self.n_chambers))
+
+    @classmethod
+    def from_words(cls, values: Sequence[str]) -> FirmwareInfo:
+        expect_count(values, 3, "VERSION reply")
+        return cls(values[0], parse_int(values[1], "protocol_version", 1, 999),
+                   parse_int(values[2], "n_chambers", 1, 8))
 
 
 @dataclass(frozen=True, slots=True)

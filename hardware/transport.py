@@ -178,7 +178,7 @@ class _PortLost:
 PORT_LOST = _PortLost()
 """A ReplayTransport reply: the port disappears while the driver waits for the answer."""
 
-Reply = str | bytes | _PortLost | None
+ReplayReply = str | bytes | _PortLost | None
 
 
 class ReplayTransport(Transport):
@@ -186,12 +186,13 @@ class ReplayTransport(Transport):
 
     Each pair is ``(request, reply)``. A str request is compared with the words after the
     sequence number of the line the driver wrote (framing and checksum checked); bytes must
-    match exactly. A str reply is framed with the request's seq; bytes are delivered raw
-    (garbled, partial or stale lines); None sends nothing, so the read times out at once;
-    PORT_LOST closes the port under the driver. `assert_all_used()` fails if pairs are left.
+    match exactly. A str reply ("OK 1.000 2.000", "ERR 5 too high") is framed with the
+    request's seq; bytes are delivered raw (garbled, partial or stale lines); None sends
+    nothing, so the read times out at once; PORT_LOST closes the port under the driver.
+    `assert_all_used()` fails if pairs are left.
     """
 
-    def __init__(self, exchanges: Iterable[tuple[str | bytes, Reply]]) -> None:
+    def __init__(self, exchanges: Iterable[tuple[str | bytes, ReplayReply]]) -> None:
         super().__init__("replay")
         self._pending = deque(exchanges)
         self._incoming: deque[bytes | _PortLost] = deque()

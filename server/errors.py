@@ -1,7 +1,8 @@
 """Errors the console's server layer raises on purpose (the rest come from hardware.errors).
 
 Each one also derives from the builtin it resembles, like the rest of the family, and the API
-maps every :class:`ConsoleError` to a 4xx answer with its message (see server/api/errors.py).
+maps every :class:`ConsoleError` to a 4xx (or 503) answer with its message
+(see server/api/errors.py).
 """
 
 from __future__ import annotations
@@ -24,3 +25,7 @@ class JobCancelledError(ConsoleError, RuntimeError):
 
 class AuthError(ConsoleError, PermissionError):
     """A request that changes something came without the right bearer token."""
+
+
+class UnavailableError(ConsoleError, RuntimeError):
+    """A feature this build or this rig does not offer (no experiment runner installed)."""

@@ -36,6 +36,7 @@ class RigSnapshot:
     estop_latched: bool
     time_s: float
     last_pose: Pose | None
+    backbone_mm: np.ndarray | None = None
 
 
 class SnapshotHolder:
@@ -44,7 +45,7 @@ class SnapshotHolder:
     def __init__(self, n_inputs: int) -> None:
         self._lock = threading.Lock()
         zeros = (0.0,) * n_inputs
-        self._snapshot = RigSnapshot(False, zeros, zeros, 0.0, False, 0.0, None)
+        self._snapshot = RigSnapshot(False, zeros, zeros, 0.0, False, 0.0, None, None)
 
     def get(self) -> RigSnapshot:
         with self._lock:
@@ -58,7 +59,8 @@ class SnapshotHolder:
         status = rig.status()
         self.update(connected=status.connected, pressures_kpa=tuple(status.pressures_kpa),
                     stage_mm=status.stage_mm, estop_latched=status.estop_latched,
-                    time_s=status.time_s, last_pose=status.last_pose)
+                    time_s=status.time_s, last_pose=status.last_pose,
+                    backbone_mm=rig.backbone_mm())
 
 
 class GuardedRig:
@@ -115,4 +117,5 @@ class GuardedRig:
     def wait_s(self, dt_s: float) -> None:
         self._check()
         self._rig.wait_s(dt_s)
-        self._snapshot.update(time_s=self._rig.now_s())
+        self._snapshot.update(time_s=self._rig.now_s(), backbone_mm=self._rig.backbone_mm(),
+                              stage_mm=self._rig.stage_mm())

@@ -108,20 +108,18 @@ class CondensedQP:
         box of step i is widened to what the rate limit can reach by then, so the QP stays
         feasible and the plan walks into the box at the full rate instead of failing.
         """
-        R = self.horizon
-        box_lo = np.tile(low, R)
-        box_hi = np.tile(high, R)
+        R, m = self.horizon, self.n_input
         if not self.has_rate_rows:
-            return box_lo, box_hi
-        reach = np.outer(np.arange(1, R + 1), max_step).ravel()
-        prev = np.tile(v_prev, R)
-        box_lo = np.minimum(box_lo, prev + reach)
-        box_hi = np.maximum(box_hi, prev - reach)
-        rate = np.tile(max_step, R)
-        rate_lo, rate_hi = -rate, rate.copy()
-        rate_lo[: self.n_input] += v_prev
-        rate_hi[: self.n_input] += v_prev
-        return np.concatenate([box_lo, rate_lo]), np.concatenate([box_hi, rate_hi])
+            return np.tile(low, R), np.tile(high, R)
+        lo, hi = np.empty((2 * R, m)), np.empty((2 * R, m))
+        reach = np.arange(1.0, R + 1.0)[:, None] * max_step
+        np.minimum(low, v_prev + reach, out=lo[:R])
+        np.maximum(high, v_prev - reach, out=hi[:R])
+        lo[R:] = -max_step
+        hi[R:] = max_step
+        lo[R] += v_prev
+        hi[R] += v_prev
+        return lo.ravel(), hi.ravel()
 
 
 def condense(

@@ -4,6 +4,11 @@ osqp's ``solve()`` returns an unsolved result silently, and ``update()`` with ``
 non-finite data prints an error from C and keeps the old vectors. This wrapper checks the
 data first and turns every outcome into a :class:`SolveResult` whose ``ok`` is true only for
 a fully solved problem, so callers never act on an inaccurate or stale solution.
+
+The hot path talks to the compiled solver object that ``osqp.OSQP`` itself wraps (its
+``_solver``; osqp is pinned to 1.1.x): the Python-level ``solve()`` copies every info field
+into a new namespace on each call, which took about 60 us here, longer than a warm-started
+solve of the MPC's QP. Setup and settings still go through the public interface.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
 }
 
 INVALID_DATA = "invalid data"
+_SOLVED = osqp.SolverStatus.OSQP_SOLVED
 
 
 @dataclass(frozen=True)
@@ -50,21 +56,22 @@ class SolveResult:
 
 
 class QPSolver:
-    """``min 1/2 x'Px + q'x  s.t.  l <= A x <= u`` with fixed P and A (set up once)."""
+    """``min 1/2 x'Px + q'x  s.t.  lower <= A x <= upper``, fixed P and A (set up once)."""
 
     def __init__(
         self,
         P: sp.csc_matrix,
         A: sp.csc_matrix,
-        l: np.ndarray,
-        u: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
         **settings: Any,
     ) -> None:
         self.settings = {**DEFAULT_SETTINGS, **settings}
         self.n_variables = P.shape[0]
         self.n_constraints = A.shape[0]
         self._solver = osqp.OSQP()
-        self._solver.setup(P, np.zeros(self.n_variables), A, l, u, **self.settings)
+        self._solver.setup(P, np.zeros(self.n_variables), A, lower, upper, **self.settings)
+        self._ext = self._solver._solver  # the compiled solver (see the module docstring)
 
     def update_settings(self, **settings: Any) -> None:
         """Change solver settings in place (e.g. max_iter); P and A stay factored."""
@@ -74,23 +81,23 @@ class QPSolver:
     def solve(
         self,
         q: np.ndarray,
-        l: np.ndarray,
-        u: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
         x0: np.ndarray | None = None,
     ) -> SolveResult:
         """Update the vectors, warm-start from x0 when given, solve, and report."""
-        problem = _check_data(q, l, u, x0)
+        problem = _check_data(q, lower, upper, x0)
         if problem:
             log.warning("QP not solved: %s", problem)
             return SolveResult(None, INVALID_DATA, 0, 0, 0.0)
-        self._solver.update(q=q, l=l, u=u)
+        self._ext.update_data_vec(q=q, l=lower, u=upper)
         if x0 is not None:
-            self._solver.warm_start(x=x0)
-        result = self._solver.solve(raise_error=False)
-        info = result.info
-        solved = info.status_val == osqp.SolverStatus.OSQP_SOLVED
+            self._ext.warm_start(x0, None)
+        self._ext.solve()
+        info = self._ext.info
+        solved = info.status_val == _SOLVED
         return SolveResult(
-            x=np.array(result.x) if solved else None,
+            x=np.array(self._ext.solution.x) if solved else None,
             status=str(info.status),
             status_val=int(info.status_val),
             iterations=int(info.iter),
@@ -99,13 +106,13 @@ class QPSolver:
 
 
 def _check_data(
-    q: np.ndarray, l: np.ndarray, u: np.ndarray, x0: np.ndarray | None
+    q: np.ndarray, lower: np.ndarray, upper: np.ndarray, x0: np.ndarray | None
 ) -> str:
     """Why the data cannot go to OSQP, or '' when it can."""
-    for name, vec in (("q", q), ("l", l), ("u", u), ("warm start", x0)):
-        if vec is not None and not np.all(np.isfinite(vec)):
+    for name, vec in (("q", q), ("l", lower), ("u", upper), ("warm start", x0)):
+        if vec is not None and not np.isfinite(vec).all():
             return f"{name} has non-finite entries"
-    if np.any(l > u):
-        row = int(np.flatnonzero(l > u)[0])
+    if (lower > upper).any():
+        row = int(np.flatnonzero(lower > upper)[0])
         return f"lower bound above upper bound in row {row}"
     return ""

@@ -16,6 +16,7 @@ from hardware.camera.tracker import (
     MARKER_NAMES,
     HsvRange,
     MarkerGeometryError,
+    MarkerNotVisibleError,
     MarkerSpec,
     MarkerTracker,
 )
@@ -29,6 +30,7 @@ __all__ = [
     "FrameSource",
     "HsvRange",
     "MarkerGeometryError",
+    "MarkerNotVisibleError",
     "MarkerSpec",
     "MarkerTracker",
     "OpenCVFrameSource",

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import cv2
@@ -41,12 +42,17 @@ def check_frame(frame: np.ndarray) -> np.ndarray:
 
 
 class OpenCVFrameSource:
-    """Frames from ``cv2.VideoCapture``: a device index, a video or image-sequence file, or a
-    stream URL. Opening fails loudly, naming the source; so does every failed read."""
+    """Frames from ``cv2.VideoCapture``: a device index (an int, or a string of digits), a
+    video file, an image-sequence pattern (``frame_%04d.png``), or a stream URL. Opening fails
+    loudly, naming the source; so does every failed read."""
 
     def __init__(self, source: int | str, *, timeout_s: float = 5.0) -> None:
         if isinstance(source, bool) or not isinstance(source, int | str):
             raise DeviceConnectionError(f"camera source must be an index or a path, not {source!r}")
+        if isinstance(source, str) and source.isdigit():
+            source = int(source)  # "0" from a command line or config file means device 0
+        if isinstance(source, str) and _is_local_path(source) and not Path(source).exists():
+            raise DeviceConnectionError(f"camera source {source!r}: no such file or device")
         self.source = source
         self.timeout_s = float(timeout_s)
         timeout_ms = int(self.timeout_s * 1000)
@@ -90,3 +96,9 @@ class OpenCVFrameSource:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _is_local_path(source: str) -> bool:
+    """True for a plain file or device path; False for a URL or an image-sequence pattern
+    (``frame_%04d.png``), which do not exist as one file."""
+    return "://" not in source and "%" not in source

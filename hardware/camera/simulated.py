@@ -5,14 +5,16 @@ table texture, the catheter drawn on the table plane through a slightly tilted p
 radial and tangential lens distortion, blur, vignetting and a lighting gradient, sensor read
 noise, and JPEG compression. Everything static (texture, distortion maps, gain map, blur
 kernel, a pool of noise) is built once, because the data collection renders thousands of
-frames and must stay fast. Only ``hardware.bench`` (and tests) import this module.
+frames and must stay fast. A frame re-renders only the window the catheter can influence;
+the rest of the frame comes from one of a few finished (noisy, compressed) frames of the empty
+table. Only ``hardware.bench`` (and tests) import this module.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Annotated
 
 import cv2
@@ -32,7 +34,12 @@ Colour = tuple[
 _SHIFT = 4  # fixed-point bits for sub-pixel drawing
 _ONE = 1 << _SHIFT
 _NOISE_PAD = 32  # the noise pool is this much larger than a frame; frames take random windows
+_EMPTY_FRAMES = 8  # finished frames of the empty table that a rendered window is pasted into
+_JPEG_MCU_PX = 16  # JPEG's 4:2:0 coding unit; windows align to it so their blocks match a frame's
 _BOARD_SUPERSAMPLE = 3
+_CAP_POINTS = 9  # points on each round end cap of the body outline
+_SHADOW_BGR = (52, 56, 62)
+_CLAMP_BGR = (70, 70, 74)
 
 
 class BackboneError(ConsoleError, ValueError):
@@ -44,7 +51,10 @@ class SimCameraConfig(BaseModel):
 
     The camera hangs ``camera_position_mm[2]`` above the table over (x, y) and looks down;
     ``camera_tilt_deg`` rotates it about world x, y, z (roll, pitch, yaw) so the view is
-    slightly non-fronto-parallel. Distortion is OpenCV's (k1, k2, p1, p2).
+    slightly non-fronto-parallel. Distortion is OpenCV's (k1, k2, p1, p2). The default yaw of
+    about -90 degrees lays the image's long side along world y, the workspace's wide
+    direction: the view spans about x -11..121 mm and y -83..83 mm, which holds the base over
+    the whole stage travel (-5..40 mm) and every tip pose of two 30 mm bends of +-90 degrees.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -54,8 +64,8 @@ class SimCameraConfig(BaseModel):
     focal_px: tuple[float, float] = (620.0, 617.0)
     principal_point_px: tuple[float, float] = (323.5, 236.5)
     dist_coeffs: tuple[float, float, float, float] = (-0.08, 0.02, 0.0008, -0.0005)
-    camera_position_mm: tuple[float, float, float] = (60.0, 0.0, 165.0)
-    camera_tilt_deg: tuple[float, float, float] = (2.5, -1.5, 1.0)
+    camera_position_mm: tuple[float, float, float] = (48.0, 0.0, 170.0)
+    camera_tilt_deg: tuple[float, float, float] = (2.5, -1.5, -89.0)
     blur_sigma_px: float = Field(0.7, ge=0.0, le=5.0)
     noise_sigma_dn: float = Field(2.0, ge=0.0, le=30.0)
     jpeg_quality: int = Field(90, ge=10, le=100)
@@ -104,10 +114,12 @@ class SimulatedCamera:
         self._dist = np.array(c.dist_coeffs, dtype=float)
         self._build_optics()
         self._H_world_to_canvas = _translation(self._pad, self._pad) @ self.world_to_ideal_px()
-        self._px_per_mm = _local_scale(self._H_world_to_canvas, c.camera_position_mm[:2])
         self._background = _table_texture(self._canvas_size, c.table_bgr, texture_seq)
         self._noise_pos, self._noise_neg = _noise_pool(self._size, c.noise_sigma_dn, noise_seq)
         self._jpeg_params = [cv2.IMWRITE_JPEG_QUALITY, c.jpeg_quality]
+        whole = (0, c.height_px, 0, c.width_px)
+        empty = self._optics(self._background, whole)
+        self._empty_frames = [self._sensor(empty, whole) for _ in range(_EMPTY_FRAMES)]
         self._circle = np.stack(
             [np.cos(np.linspace(0, 2 * np.pi, 40, endpoint=False)),
              np.sin(np.linspace(0, 2 * np.pi, 40, endpoint=False))], axis=1
@@ -152,8 +164,9 @@ class SimulatedCamera:
         gain = (1.0 - c.vignetting * r2) * (1.0 + c.light_gradient * ramp)
         gain_u8 = np.clip(np.rint(255.0 * gain / gain.max()), 0, 255).astype(np.uint8)
         self._gain = np.ascontiguousarray(np.repeat(gain_u8[..., None], 3, axis=2))
+        self._blur_radius_px = int(np.ceil(3 * c.blur_sigma_px))
         self._blur = (
-            cv2.getGaussianKernel(2 * int(np.ceil(3 * c.blur_sigma_px)) + 1, c.blur_sigma_px)
+            cv2.getGaussianKernel(2 * self._blur_radius_px + 1, c.blur_sigma_px)
             if c.blur_sigma_px > 0
             else None
         )
@@ -175,71 +188,174 @@ class SimulatedCamera:
         self.close()
 
     def render(self, backbone_mm: np.ndarray) -> np.ndarray:
-        """One frame of the catheter with backbone (K, 2) world mm, base to tip."""
+        """One frame of the catheter with backbone (K, 2) world mm, base to tip.
+
+        Only the window of the frame that the catheter can influence goes through optics,
+        noise and JPEG; it is pasted into one of a few finished frames of the empty table.
+        The window is aligned to JPEG's coding units, so its artefacts are a whole frame's.
+        """
         pts = _check_backbone(backbone_mm)
         with self._lock:
             canvas = self._background.copy()
-            self._draw_catheter(canvas, pts)
-            return self._finish(canvas)
+            bbox_canvas_px = self._draw_catheter(canvas, pts)
+            frame = self._empty_frames[int(self._rng.integers(_EMPTY_FRAMES))].copy()
+            window = self._frame_window(bbox_canvas_px)
+            if window is not None:
+                y0, y1, x0, x1 = window
+                frame[y0:y1, x0:x1] = self._sensor(self._optics(canvas, window), window)
+            return frame
 
     def calibration_board_frame(self) -> np.ndarray:
         """A frame of the chessboard of ``config.board`` lying on the empty table."""
         with self._lock:
             canvas = self._background.copy()
             _draw_board(canvas, self.config.board, self._H_world_to_canvas)
-            return self._finish(canvas)
+            w, h = self._size
+            whole = (0, h, 0, w)
+            return self._sensor(self._optics(canvas, whole), whole)
 
     def calibrate(self) -> CameraCalibration:
         """Calibrate as on the rig: the lens model plus one rendered board frame."""
         K, dist = self.intrinsics()
         return calibrate_from_board(self.calibration_board_frame(), self.config.board, K, dist)
 
-    def _finish(self, canvas: np.ndarray) -> np.ndarray:
-        """Lens distortion, blur, gain, sensor noise and JPEG, in the order light meets them."""
-        frame = cv2.remap(canvas, self._map1, self._map2, cv2.INTER_LINEAR)
-        if self._blur is not None:
-            frame = cv2.sepFilter2D(frame, -1, self._blur, self._blur)
-        frame = cv2.multiply(frame, self._gain, scale=1.0 / 255.0)
+    def _frame_window(self, bbox_canvas_px: np.ndarray) -> tuple[int, int, int, int] | None:
+        """Frame rows y0:y1, columns x0:x1 whose pixels sample the canvas box (u0, v0, u1, v1)
+        after distortion and blur, or None when the box lies outside the view.
+
+        The lens maps the box's boundary onto the boundary of its distorted image, so the
+        distorted boundary's bounding box (plus the bilinear and blur footprints) holds every
+        affected pixel.
+        """
+        canvas_w, canvas_h = self._canvas_size
+        # Only the canvas reaches the frame; clip before distorting, far outside it the lens
+        # polynomial is not monotonic.
+        u0, v0, u1, v1 = np.clip(
+            bbox_canvas_px + np.array([-1.0, -1.0, 1.0, 1.0]), 0.0, [canvas_w, canvas_h] * 2
+        ) - self._pad
+        if u0 >= u1 or v0 >= v1:
+            return None
+        t = np.linspace(0.0, 1.0, 12)
+        edge_u = np.concatenate([u0 + (u1 - u0) * t, u0 + (u1 - u0) * t, np.full(12, u0),
+                                 np.full(12, u1)])
+        edge_v = np.concatenate([np.full(12, v0), np.full(12, v1), v0 + (v1 - v0) * t,
+                                 v0 + (v1 - v0) * t])
+        ideal = np.column_stack([edge_u, edge_v, np.ones(edge_u.size)]) @ np.linalg.inv(self._K).T
+        distorted, _ = cv2.projectPoints(ideal, np.zeros(3), np.zeros(3), self._K, self._dist)
+        distorted = distorted.reshape(-1, 2)
+        margin = self._blur_radius_px + 3
+        mcu = _JPEG_MCU_PX
         w, h = self._size
-        oy, ox = self._rng.integers(0, _NOISE_PAD + 1, size=2)
-        oy2, ox2 = self._rng.integers(0, _NOISE_PAD + 1, size=2)
-        frame = cv2.add(frame, self._noise_pos[oy : oy + h, ox : ox + w])
-        frame = cv2.subtract(frame, self._noise_neg[oy2 : oy2 + h, ox2 : ox2 + w])
-        ok, buf = cv2.imencode(".jpg", frame, self._jpeg_params)
+        x0, y0 = (np.floor(distorted.min(axis=0)).astype(int) - margin) // mcu * mcu
+        x1, y1 = -((-np.ceil(distorted.max(axis=0)).astype(int) - margin - 1) // mcu) * mcu
+        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+        if x0 >= x1 or y0 >= y1:
+            return None
+        return int(y0), int(y1), int(x0), int(x1)
+
+    def _optics(self, canvas: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
+        """Lens distortion, blur and gain of frame rows y0:y1, columns x0:x1 of `canvas`.
+
+        The window is remapped with a blur-sized margin that is cut off again, so its pixels
+        equal those of the whole frame put through the same optics.
+        """
+        y0, y1, x0, x1 = window
+        w, h = self._size
+        k = self._blur_radius_px
+        ey0, ey1, ex0, ex1 = max(0, y0 - k), min(h, y1 + k), max(0, x0 - k), min(w, x1 + k)
+        patch = cv2.remap(
+            canvas, self._map1[ey0:ey1, ex0:ex1], self._map2[ey0:ey1, ex0:ex1], cv2.INTER_LINEAR
+        )
+        if self._blur is not None:
+            patch = cv2.sepFilter2D(patch, -1, self._blur, self._blur)
+        patch = patch[y0 - ey0 : y1 - ey0, x0 - ex0 : x1 - ex0]
+        return cv2.multiply(patch, self._gain[y0:y1, x0:x1], scale=1.0 / 255.0)
+
+    def _sensor(self, patch: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
+        """Read noise and JPEG compression of frame rows y0:y1, columns x0:x1 (`patch`)."""
+        y0, y1, x0, x1 = window
+        oy, ox, oy2, ox2 = self._rng.integers(0, _NOISE_PAD + 1, size=4)
+        patch = cv2.add(patch, self._noise_pos[oy + y0 : oy + y1, ox + x0 : ox + x1])
+        patch = cv2.subtract(patch, self._noise_neg[oy2 + y0 : oy2 + y1, ox2 + x0 : ox2 + x1])
+        ok, buf = cv2.imencode(".jpg", patch, self._jpeg_params)
         if not ok:
             raise DeviceConnectionError("simulated camera: JPEG encoding failed")
         return cv2.imdecode(buf, cv2.IMREAD_COLOR)
 
-    def _draw_catheter(self, canvas: np.ndarray, pts_mm: np.ndarray) -> None:
+    def _draw_catheter(self, canvas: np.ndarray, pts_mm: np.ndarray) -> np.ndarray:
+        """Draw shadow, clamp, body, highlight and markers; returns the canvas-px bbox drawn.
+
+        The body is a filled outline (offset curves and round caps): one scan-line fill is
+        about 20 times cheaper than a thick anti-aliased polyline of the same backbone.
+        """
         c = self.config
         H = self._H_world_to_canvas
-        body_px = max(1, round(c.body_diameter_mm * self._px_per_mm))
-        heading = pts_mm[min(1, len(pts_mm) - 1)] - pts_mm[0]
+        radius_mm = 0.5 * c.body_diameter_mm
+        heading = pts_mm[1] - pts_mm[0]
         heading = heading / max(float(np.linalg.norm(heading)), 1e-9)
         normal = np.array([-heading[1], heading[0]])
         clamp = pts_mm[0] + np.array(
             [-2.0 * heading + 9.0 * normal, -16.0 * heading + 9.0 * normal,
              -16.0 * heading - 9.0 * normal, -2.0 * heading - 9.0 * normal]
         )
-        shadow = pts_mm + np.array([0.6, -0.9])
-        dark = (52, 56, 62)
-        cv2.polylines(canvas, [_fixed(H, shadow)], False, dark, body_px, cv2.LINE_AA, _SHIFT)
-        cv2.fillConvexPoly(canvas, _fixed(H, clamp), (70, 70, 74), cv2.LINE_AA, _SHIFT)
-        cv2.polylines(canvas, [_fixed(H, pts_mm)], False, c.body_bgr, body_px, cv2.LINE_AA, _SHIFT)
-        highlight = pts_mm + 0.25 * c.body_diameter_mm * np.array([-0.3, 0.95])
-        bright = tuple(min(255, v + 22) for v in c.body_bgr)
-        cv2.polylines(
-            canvas, [_fixed(H, highlight)], False, bright, max(1, body_px // 4), cv2.LINE_AA,
-            _SHIFT,
+        body = _tube_outline(pts_mm, radius_mm)
+        shadow = body + np.array([0.6, -0.9])
+        highlight = _tube_outline(
+            pts_mm + 0.25 * c.body_diameter_mm * np.array([-0.3, 0.95]), 0.125 * c.body_diameter_mm
         )
+        bright = tuple(min(255, v + 22) for v in c.body_bgr)
         r = c.marker_radius_mm
-        for centre, colour in (
-            (pts_mm[0], c.base_bgr),
-            (_point_back_from_tip(pts_mm, c.near_tip_back_mm), c.near_tip_bgr),
-            (pts_mm[-1], c.tip_bgr),
-        ):
-            disc = _fixed(H, centre + r * self._circle)
-            cv2.fillConvexPoly(canvas, disc, colour, cv2.LINE_AA, _SHIFT)
+        markers = [
+            (pts_mm[0] + r * self._circle, c.base_bgr),
+            (_point_back_from_tip(pts_mm, c.near_tip_back_mm) + r * self._circle, c.near_tip_bgr),
+            (pts_mm[-1] + r * self._circle, c.tip_bgr),
+        ]
+        extent = []
+        for outline_mm, colour in [(shadow, _SHADOW_BGR), (clamp, _CLAMP_BGR), (body, c.body_bgr),
+                                   (highlight, bright), *markers]:
+            outline = _fixed(H, outline_mm)
+            cv2.fillPoly(canvas, [outline], colour, cv2.LINE_AA, _SHIFT)
+            extent.append(outline)
+        corners = np.concatenate(extent)
+        return np.concatenate([corners.min(axis=0), corners.max(axis=0)]) / _ONE
+
+
+def planar_backbone_mm(
+    stage_mm: float,
+    bend_deg: Sequence[float],
+    *,
+    base_mm: float = 2.0,
+    bend_mm: float = 30.0,
+    link_mm: float = 2.0,
+    tip_mm: float = 8.0,
+    step_mm: float = 0.5,
+) -> np.ndarray:
+    """A known catheter shape to render, for tests and benchmarks: (K, 2) world mm, base to tip.
+
+    The base sits at (stage_mm, 0) heading +x; then a straight ``base_mm``, one
+    constant-curvature bend of ``bend_mm`` per angle in `bend_deg` (straight ``link_mm``
+    between bends) and a straight ``tip_mm``. Points lie exactly on the curve, about
+    ``step_mm`` apart. Its true tip pose is the last point and the last segment's heading.
+    (The plant's rod is not constant-curvature; this is only a shape with a known pose.)
+    """
+    pieces = [(base_mm, 0.0)]
+    for i, angle_deg in enumerate(bend_deg):
+        if i:
+            pieces.append((link_mm, 0.0))
+        pieces.append((bend_mm, np.radians(angle_deg) / bend_mm))
+    pieces.append((tip_mm, 0.0))
+    steps, theta = [], 0.0
+    for length_mm, curvature in pieces:
+        n = max(1, int(np.ceil(length_mm / step_mm)))
+        ds = length_mm / n
+        th = theta + curvature * ds * np.arange(n + 1)
+        if curvature == 0.0:
+            steps.append(ds * np.column_stack([np.cos(th[:-1]), np.sin(th[:-1])]))
+        else:
+            steps.append(np.column_stack([np.sin(th[1:]) - np.sin(th[:-1]),
+                                          np.cos(th[:-1]) - np.cos(th[1:])]) / curvature)
+        theta = float(th[-1])
+    return np.array([stage_mm, 0.0]) + np.vstack([np.zeros((1, 2)), np.cumsum(np.vstack(steps), 0)])
 
 
 def _check_backbone(backbone_mm: np.ndarray) -> np.ndarray:
@@ -248,6 +364,8 @@ def _check_backbone(backbone_mm: np.ndarray) -> np.ndarray:
         raise BackboneError(f"a backbone is a (K >= 2, 2) array in mm, got shape {pts.shape}")
     if not np.all(np.isfinite(pts)):
         raise BackboneError("the backbone contains NaN or infinite coordinates")
+    if np.any(np.all(np.diff(pts, axis=0) == 0.0, axis=1)):
+        raise BackboneError("the backbone repeats a point: consecutive points must differ")
     return pts
 
 
@@ -259,6 +377,18 @@ def _point_back_from_tip(pts_mm: np.ndarray, back_mm: float) -> np.ndarray:
     return np.array([np.interp(target, s, pts_mm[:, 0]), np.interp(target, s, pts_mm[:, 1])])
 
 
+def _tube_outline(pts_mm: np.ndarray, radius_mm: float) -> np.ndarray:
+    """Closed outline (N, 2) of a tube of `radius_mm` around a polyline, with round caps."""
+    tangent = np.gradient(pts_mm, axis=0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    half = np.linspace(0.5 * np.pi, -0.5 * np.pi, _CAP_POINTS)[1:-1, None]
+    tip_cap = pts_mm[-1] + radius_mm * (np.sin(half) * normal[-1] + np.cos(half) * tangent[-1])
+    base_cap = pts_mm[0] - radius_mm * (np.sin(half) * normal[0] + np.cos(half) * tangent[0])
+    return np.concatenate([pts_mm + radius_mm * normal, tip_cap,
+                           (pts_mm - radius_mm * normal)[::-1], base_cap])
+
+
 def _project(H: np.ndarray, pts_mm: np.ndarray) -> np.ndarray:
     homog = np.column_stack([pts_mm, np.ones(len(pts_mm))]) @ H.T
     return homog[:, :2] / homog[:, 2:3]
@@ -268,13 +398,6 @@ def _fixed(H: np.ndarray, pts_mm: np.ndarray) -> np.ndarray:
     """World mm -> canvas pixels as the fixed-point int32 points OpenCV draws sub-pixel."""
     # OpenCV's fixed-point drawing puts pixel centres at integer coordinates, like the maps.
     return np.rint(_project(H, np.atleast_2d(pts_mm)) * _ONE).astype(np.int32)
-
-
-def _local_scale(H: np.ndarray, at_mm: tuple[float, float]) -> float:
-    """Pixels per mm around a world point (mean of the two axes)."""
-    p = np.array([at_mm, (at_mm[0] + 1.0, at_mm[1]), (at_mm[0], at_mm[1] + 1.0)])
-    q = _project(H, p)
-    return float((np.linalg.norm(q[1] - q[0]) + np.linalg.norm(q[2] - q[0])) / 2.0)
 
 
 def _table_texture(
@@ -322,11 +445,15 @@ def _draw_board(canvas: np.ndarray, board: BoardSpec, H_world_to_canvas: np.ndar
     pts = np.stack([uu.ravel(), vv.ravel()], axis=1)
     world = _project(np.linalg.inv(H_world_to_canvas), pts)
     cols, rows = board.inner_corners
-    a = np.floor((world[:, 0] - board.origin_mm[0]) / board.square_mm) + 1
-    b = np.floor((world[:, 1] - board.origin_mm[1]) / board.square_mm) + 1
+    # Square indices: (a, b) = (0, 0) is the black square diagonally outside corner (0, 0).
+    fa = (world[:, 0] - board.origin_mm[0]) / board.square_mm + 1.0
+    fb = (world[:, 1] - board.origin_mm[1]) / board.square_mm + 1.0
+    a, b = np.floor(fa), np.floor(fb)
     in_squares = (a >= 0) & (a <= cols) & (b >= 0) & (b <= rows)
-    margin = 0.8
-    on_paper = (a >= -margin) & (a <= cols + 1 + margin) & (b >= -margin) & (b <= rows + 1 + margin)
+    margin = 0.8  # white paper around the squares, in squares
+    on_paper = (
+        (fa >= -margin) & (fa <= cols + 1 + margin) & (fb >= -margin) & (fb <= rows + 1 + margin)
+    )
     black = in_squares & ((a + b) % 2 == 0)
     paper = np.where(black, 30.0, 228.0)
     weight = on_paper.reshape(h, n, w, n).mean(axis=(1, 3))

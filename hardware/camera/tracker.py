@@ -31,10 +31,19 @@ _Byte = Annotated[int, Field(ge=0, le=255)]
 _KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 
+class MarkerNotVisibleError(MarkerNotFoundError):
+    """One named marker is not usable in the frame: absent, cut off by the frame's edge, or
+    too small. ``marker`` holds its name (one of MARKER_NAMES)."""
+
+    def __init__(self, marker: str, reason: str) -> None:
+        super().__init__(f"marker '{marker}' {reason}")
+        self.marker = marker
+
+
 class MarkerGeometryError(MarkerNotFoundError):
-    """The markers were seen but do not form a tip pose (theta outside (-90, 90) degrees, or
-    tip and near-tip markers implausibly far apart). Like a missing marker, the frame gives
-    no pose, so callers that handle MarkerNotFoundError handle this too."""
+    """The tip and near-tip markers were seen but are implausibly far apart (a reflection or
+    a stray blob of the same colour). Like a missing marker, the frame gives no pose, so
+    callers that handle MarkerNotFoundError handle this too."""
 
 
 class HsvRange(BaseModel):
@@ -88,19 +97,14 @@ class MarkerTracker:
         expected = self.markers.tip_spacing_mm
         if abs(spacing - expected) > self.markers.spacing_tolerance * expected:
             raise MarkerGeometryError(
-                f"tip and near-tip markers are {spacing:.2f} mm apart, expected {expected} mm"
+                f"markers 'tip' and 'near_tip' are {spacing:.2f} mm apart, expected {expected} mm"
             )
-        theta_deg = math.degrees(math.atan2(dy, dx))
-        if not -90.0 < theta_deg < 90.0:
-            raise MarkerGeometryError(
-                f"tip angle {theta_deg:.1f} deg is outside (-90, 90): the tip points backwards"
-            )
-        return Pose(float(tip[0]), float(tip[1]), theta_deg)
+        return Pose(float(tip[0]), float(tip[1]), math.degrees(math.atan2(dy, dx)))
 
     def track_markers(
         self, frame: np.ndarray, names: Iterable[str] = MARKER_NAMES
     ) -> dict[str, tuple[float, float]]:
-        """World (x_mm, y_mm) of each named marker; MarkerNotFoundError names a missing one.
+        """World (x_mm, y_mm) of each named marker; MarkerNotVisibleError names a missing one.
 
         The base marker shows where the stage carried the catheter's base.
         """
@@ -117,11 +121,15 @@ class MarkerTracker:
     def _centroid_px(self, frame: np.ndarray, small_hsv: np.ndarray, name: str) -> np.ndarray:
         colour = self.markers.colour(name)
         min_area = self.markers.min_area_px
-        n, _, stats, _ = cv2.connectedComponentsWithStats(colour.mask(small_hsv), connectivity=8)
-        areas = stats[1:, cv2.CC_STAT_AREA]
-        if n < 2 or areas.max() * 4 < min_area:
-            raise MarkerNotFoundError(f"marker '{name}' is not visible in the frame")
-        x, y, w, h = stats[1 + int(np.argmax(areas)), :4]
+        # findContours is ~20x cheaper than connectedComponentsWithStats on a sparse mask.
+        coarse, _ = cv2.findContours(
+            colour.mask(small_hsv), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+        )
+        if not coarse:
+            raise MarkerNotVisibleError(name, "is not visible in the frame")
+        x, y, w, h = cv2.boundingRect(max(coarse, key=cv2.contourArea))
+        if 4 * w * h < min_area:
+            raise MarkerNotVisibleError(name, "is not visible in the frame")
         h_img, w_img = frame.shape[:2]
         x0, y0 = max(0, 2 * x - 4), max(0, 2 * y - 4)
         x1, y1 = min(w_img, 2 * (x + w) + 4), min(h_img, 2 * (y + h) + 4)
@@ -129,16 +137,14 @@ class MarkerTracker:
         mask = cv2.morphologyEx(colour.mask(window), cv2.MORPH_OPEN, _KERNEL)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         if not contours:
-            raise MarkerNotFoundError(f"marker '{name}' is not visible in the frame")
+            raise MarkerNotVisibleError(name, "is not visible in the frame")
         blob = max(contours, key=cv2.contourArea)
         bx, by, bw, bh = cv2.boundingRect(blob)
         if bx + x0 == 0 or by + y0 == 0 or bx + x0 + bw == w_img or by + y0 + bh == h_img:
-            raise MarkerNotFoundError(f"marker '{name}' is cut off by the edge of the frame")
+            raise MarkerNotVisibleError(name, "is cut off by the edge of the frame")
         solid = np.zeros_like(mask)
         cv2.drawContours(solid, [blob], 0, 255, cv2.FILLED)
         m = cv2.moments(cv2.bitwise_and(mask, solid), binaryImage=True)
         if m["m00"] < min_area:
-            raise MarkerNotFoundError(
-                f"marker '{name}' is too small ({m['m00']:.0f} px): partly hidden?"
-            )
+            raise MarkerNotVisibleError(name, f"is too small ({m['m00']:.0f} px): partly hidden?")
         return np.array([x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]])

@@ -28,10 +28,14 @@ class TargetPose:
 
 @dataclass(frozen=True, slots=True)
 class ModelChoice:
-    """One model the operator may pick: its registry id and kind (nink, link, ...)."""
+    """One model the operator may pick: its registry id (the API's model id), kind (nink,
+    link, ...) and name; ``active`` marks its kind's active model, which the panel
+    preselects."""
 
-    model_id: str
+    model_id: int
     kind: str
+    name: str = ""
+    active: bool = False
 
 
 @dataclass(frozen=True)
@@ -45,7 +49,7 @@ class ActiveJob:
     job_id: int
     status: str
     controller: str
-    model_id: str | None
+    model_id: int | None
     target: TargetPose
     stage_offset_mm: float = 0.0
     progress: float | None = None
@@ -60,7 +64,7 @@ class TrialOutcome:
     job_id: int | None
     status: str
     controller: str
-    model_id: str | None
+    model_id: int | None
     target: TargetPose
     final_pose: Pose | None
     position_error_mm: float | None
@@ -102,7 +106,7 @@ class SceneBackend(Protocol):
         target_y_mm: float,
         target_theta_deg: float | None,
         controller: str,
-        model_id: str | None,
+        model_id: int | None,
         imaging_budget: int,
         stage_offset_mm: float,
     ) -> int:

@@ -26,6 +26,7 @@ PLAN_RGB = (40, 110, 230)
 MEASURED_RGB = (30, 170, 80)
 TARGET_RGB = (220, 30, 40)
 WORKSPACE_RGB = (120, 120, 120)
+CLICKED_RGB = (250, 140, 150)
 WALL_RGB = (235, 170, 170)
 TARGET_TRIANGLE_RGB = (
     (250, 200, 40),
@@ -95,6 +96,10 @@ class SceneLayers:
             "/workspace/boundary", np.zeros((1, 2, 3)), WORKSPACE_RGB, thickness=0.6,
             visible=False,
         )
+        self._clicked = s.add_point_cloud(
+            "/target/clicked", points=np.zeros((1, 3)), colors=CLICKED_RGB,
+            point_size=1.4, point_shape="circle", precision="float32", visible=False,
+        )
         self._target = s.add_icosphere(
             "/target/point", radius=1.6, color=TARGET_RGB, visible=False
         )
@@ -150,11 +155,17 @@ class SceneLayers:
         return True
 
     def update(
-        self, state: SceneState, last: TrialOutcome | None, target: TargetPose | None
+        self,
+        state: SceneState,
+        last: TrialOutcome | None,
+        target: TargetPose | None,
+        clicked: tuple[TargetPose, ...] = (),
     ) -> None:
+        """Map one snapshot onto the scene; `clicked` is the recent click history."""
         self._update_catheter(state)
-        self._update_workspace(state.workspace_boundary_mm)
+        self._update_workspace(state.workspace_boundary_mm, state.stage_mm)
         self.show_target(target)
+        self._update_clicked(clicked)
         job = state.active_job
         plan = job.predicted_states if job is not None else None
         if plan is None and last is not None:
@@ -191,14 +202,26 @@ class SceneLayers:
         self._tip.points = _heading_segment(pts[-1, 0], pts[-1, 1], theta, 1.5)
         self._tip.visible = True
 
-    def _update_workspace(self, boundary: np.ndarray | None) -> None:
-        if not self._changed("workspace", boundary):
+    def _update_workspace(self, boundary: np.ndarray | None, stage_mm: float) -> None:
+        """Draw the boundary where the tip can reach now: shifted along x by the stage."""
+        if not self._changed("workspace", (boundary, stage_mm)):
             return
         if boundary is None or len(boundary) < 3:
             self._workspace.visible = False
             return
-        self._workspace.points = _polyline_segments(_lift(boundary, 0.1), closed=True)
+        shifted = np.asarray(boundary, dtype=float)[:, :2] + np.array([stage_mm, 0.0])
+        self._workspace.points = _polyline_segments(_lift(shifted, 0.1), closed=True)
         self._workspace.visible = True
+
+    def _update_clicked(self, clicked: tuple[TargetPose, ...]) -> None:
+        if not self._changed("clicked", clicked):
+            return
+        if not clicked:
+            self._clicked.visible = False
+            return
+        self._clicked.points = np.array([(t.x_mm, t.y_mm, 0.6) for t in clicked])
+        self._clicked.colors = np.tile(np.array(CLICKED_RGB, dtype=np.uint8), (len(clicked), 1))
+        self._clicked.visible = True
 
     def show_target(self, target: TargetPose | None) -> None:
         if not self._changed("target", target):
@@ -243,6 +266,9 @@ _MISSING = object()
 
 
 def _same(a: Any, b: Any) -> bool:
+    """Equality that compares arrays by value, also inside tuples."""
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return (
             isinstance(a, np.ndarray) and isinstance(b, np.ndarray)

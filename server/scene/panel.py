@@ -43,6 +43,11 @@ def _fmt(value: float | None, unit: str, digits: int = 1) -> str:
     return "-" if value is None else f"{value:.{digits}f} {unit}"
 
 
+def model_label(m: ModelChoice) -> str:
+    """The dropdown text of a model: unique because it carries the registry id."""
+    return f"{m.name or m.kind} #{m.model_id}" + (" (active)" if m.active else "")
+
+
 def _fmt_target(t: TargetPose) -> str:
     theta = "any" if t.theta_deg is None else f"{t.theta_deg:.1f} deg"
     return f"x {t.x_mm:.1f} mm, y {t.y_mm:.1f} mm, theta {theta}"
@@ -83,7 +88,7 @@ def trial_markdown(last: TrialOutcome | None) -> str:
     return "  \n".join(
         [
             f"Trial {last.trial_id}: **{last.status}** ({last.controller}, "
-            f"{last.model_id or 'no model'})",
+            f"{'no model' if last.model_id is None else f'model #{last.model_id}'})",
             f"Target: {_fmt_target(last.target)}",
             f"Final: {final}",
             f"Error: {_fmt(last.position_error_mm, 'mm')}, "
@@ -113,6 +118,7 @@ class ControlPanel:
         self._workspace: np.ndarray | None = None
         self._active_job: int | None = None
         self._models: list[ModelChoice] = []
+        self._model_ids: dict[str, int] = {}
         gui = server.gui
         gui.configure_theme(show_share_button=False, control_width="medium")
         gui.set_panel_label("Catheter console")
@@ -177,11 +183,12 @@ class ControlPanel:
             self.message_md.content = "Click a target first."
             return None
         controller = self.controller.value
-        model = self.model.value
+        with self._lock:
+            model_id = self._model_ids.get(self.model.value)
         if controller == NO_CONTROLLER:
             self.message_md.content = "No controller is available."
             return None
-        if model == NO_MODEL:
+        if model_id is None:
             self.message_md.content = f"No model is available for {controller}."
             return None
         try:
@@ -190,13 +197,17 @@ class ControlPanel:
                 target_y_mm=target.y_mm,
                 target_theta_deg=target.theta_deg,
                 controller=controller,
-                model_id=model,
+                model_id=model_id,
                 imaging_budget=int(self.imaging_budget.value),
                 stage_offset_mm=float(self.stage_offset.value),
             )
         except ConsoleError as e:
             log.info("scene job refused: %s", e)
-            self.message_md.content = f"Refused: {e}"
+            nearest = getattr(e, "nearest", None)
+            hint = "" if not nearest else "  \nNearest reachable: " + ", ".join(
+                f"{v:.1f}" for v in nearest
+            )
+            self.message_md.content = f"Refused: {e}{hint}"
             return None
         with self._lock:
             self._active_job = job_id
@@ -245,12 +256,20 @@ class ControlPanel:
             self._filter_models()
 
     def _filter_models(self) -> None:
+        """Offer the models of the selected controller's kind, its active model first."""
         with self._lock:
             models = list(self._models)
         kind = CONTROLLER_MODEL_KIND.get(self.controller.value)
-        ids = [m.model_id for m in models if kind is None or m.kind == kind] or [NO_MODEL]
-        if tuple(ids) != self.model.options:
-            self.model.options = ids
+        fitting = sorted(
+            (m for m in models if kind is None or m.kind == kind),
+            key=lambda m: (not m.active, -int(m.model_id)),
+        )
+        ids = {model_label(m): int(m.model_id) for m in fitting}
+        with self._lock:
+            self._model_ids = ids
+        labels = tuple(ids) or (NO_MODEL,)
+        if labels != self.model.options:
+            self.model.options = labels
 
 
 def _set_if_changed(handle: viser.GuiMarkdownHandle, content: str) -> None:

@@ -1,7 +1,8 @@
 """The catheter's drawn shape on the real rig, where only the tip pose is tracked.
 
-The camera tracks the tip, not the backbone, so the scene draws the piecewise-constant
-curvature (PCC) shape consistent with it: straight base h1, arc 1, straight h2, arc 2,
+The camera tracks the tip, not the backbone, so the scene draws an approximate
+piecewise-constant curvature (PCC) shape consistent with it, for display only (the
+controllers never read it): straight base h1, arc 1, straight h2, arc 2,
 straight tip h3, from the base at (stage_mm, 0) pointing +x. The two arc angles are fitted
 to the tracked pose by least squares (position in mm, angle weighted by a length), and the
 small residual is spread linearly along the arc length so that the drawn tip lands exactly

@@ -1,0 +1,36 @@
+"""Open-loop control: targets, controllers (lifted MPC, PCC DLS), workspace, Algorithm 1."""
+
+from controllers.control.controller import METHODS, Controller, Plan, build_controller
+from controllers.control.dls import DLSController, dls_step
+from controllers.control.mpc_controller import MPCController
+from controllers.control.planner import (
+    TrialCancelledError,
+    TrialResult,
+    TrialSample,
+    imaging_steps,
+    run_open_loop_trial,
+    trial_summary,
+)
+from controllers.control.stable import StableDetector
+from controllers.control.target import Target
+from controllers.control.workspace import Location, Workspace
+
+__all__ = [
+    "METHODS",
+    "Controller",
+    "DLSController",
+    "Location",
+    "MPCController",
+    "Plan",
+    "StableDetector",
+    "Target",
+    "TrialCancelledError",
+    "TrialResult",
+    "TrialSample",
+    "Workspace",
+    "build_controller",
+    "dls_step",
+    "imaging_steps",
+    "run_open_loop_trial",
+    "trial_summary",
+]

@@ -1,0 +1,281 @@
+"""The PCC kinematic baseline (paper eq. 17-20), fitted to recorded data.
+
+Planar chain from the base (at ``(stage_mm, 0)``, heading +x, the world-frame convention): a
+straight of
+h_0 mm, then per chamber i a constant-curvature arc (bend theta_i, length l_i) followed by
+a straight of h_{i+1} mm. One arc maps to ``(l/theta) [sin theta, 1 - cos theta]`` in its
+own frame (eq. 17 with its y corrected to (l/theta)(1 - cos theta)) and turns the frame by
+theta. Chamber i drives arc i only: ``theta_i = f(q_i)`` and ``l_i = g(q_i)`` are
+second-order polynomials of the pressure, fitted with every straight length by
+``scipy.optimize.least_squares`` on the pairs (u_k, x_{k+1}). The base pose is not fitted:
+a free base offset trades off exactly against h_0 and leaves the fit degenerate.
+
+It is a static model: the pose after a command depends only on that command, so
+``rollout`` ignores the state except for x0. ``jacobian(q)`` is d(tip state)/dq in units
+per kPa, for the DLS controller (eq. 21-23).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any, ClassVar
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from controllers.models.base import ModelInputError, as_features, model_manifest, provenance_of
+from hardware.dataset import Dataset
+from hardware.errors import ConfigError, DatasetError, NotFittedError
+
+log = logging.getLogger(__name__)
+
+POSE_COLUMNS = ("x_mm", "y_mm", "theta_deg")
+STAGE_COLUMN = "stage_mm"
+PRESSURE_SCALE_KPA = 60.0
+"""Pressures enter the polynomials as q / 60 kPa so the coefficients are of one size."""
+_SMALL = 1e-4
+MAX_NFEV = 200
+"""Function evaluations per start of the fit (each start is one bending-sign guess)."""
+
+
+def _arc_terms(theta: np.ndarray) -> tuple[np.ndarray, ...]:
+    """s = sin(t)/t, c = (1 - cos t)/t and their derivatives, stable at t = 0."""
+    small = np.abs(theta) < _SMALL
+    t = np.where(small, 1.0, theta)
+    s = np.where(small, 1.0 - theta**2 / 6.0, np.sin(t) / t)
+    c = np.where(small, theta / 2.0 - theta**3 / 24.0, (1.0 - np.cos(t)) / t)
+    ds = np.where(small, -theta / 3.0, (t * np.cos(t) - np.sin(t)) / t**2)
+    dc = np.where(small, 0.5 - theta**2 / 8.0, (t * np.sin(t) - (1.0 - np.cos(t))) / t**2)
+    return s, c, ds, dc
+
+
+def _rot(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate v (.., 2) by phi (..)."""
+    cp, sp = np.cos(phi), np.sin(phi)
+    return np.stack([cp * v[..., 0] - sp * v[..., 1], sp * v[..., 0] + cp * v[..., 1]], axis=-1)
+
+
+def chain_forward(theta: np.ndarray, length: np.ndarray,
+                  straights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Tip of the chain for joint values theta, length (.., m).
+
+    Returns (tip (.., 2) mm, heading (..) rad, arc_ends (.., m, 2), arc_frames (.., m)):
+    arc_ends[i] is the point where arc i ends, arc_frames[i] the heading where it starts.
+    The base sits at the origin heading +x; ``straights`` = (h_0 .. h_m).
+    """
+    batch = theta.shape[:-1]
+    m = theta.shape[-1]
+    p = np.stack([np.full(batch, straights[0]), np.zeros(batch)], axis=-1)
+    phi = np.zeros(batch)
+    s, c, _, _ = _arc_terms(theta)
+    ends, frames = np.empty(batch + (m, 2)), np.empty(batch + (m,))
+    for i in range(m):
+        frames[..., i] = phi
+        p = p + _rot(phi, length[..., i, None] * np.stack([s[..., i], c[..., i]], axis=-1))
+        ends[..., i, :] = p
+        phi = phi + theta[..., i]
+        p = p + _rot(phi, np.stack([np.full(batch, straights[i + 1]), np.zeros(batch)], axis=-1))
+    return p, phi, ends, frames
+
+
+class PCCModel:
+    """Dual- (or m-) segment PCC model with polynomial pressure maps; see the module doc."""
+
+    kind: ClassVar[str] = "pcc"
+    input_is_linear: ClassVar[bool] = False
+
+    def __init__(self, *, arc_length_mm: float = 30.0, straight_mm: float = 10.0) -> None:
+        if arc_length_mm <= 0 or straight_mm < 0:
+            raise ConfigError("arc_length_mm must be > 0 and straight_mm >= 0")
+        self.arc_length_mm = float(arc_length_mm)
+        self.straight_mm = float(straight_mm)
+        self.provenance: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ parameters
+    def _unpack(self, params: np.ndarray) -> tuple[np.ndarray, ...]:
+        m = self.n_input_
+        theta_c = params[: 3 * m].reshape(m, 3)
+        length_c = params[3 * m: 6 * m].reshape(m, 3)
+        straights = params[6 * m:]
+        return theta_c, length_c, straights
+
+    def _joints(self, q_kpa: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        theta_c, length_c, _ = self._unpack(params)
+        qs = q_kpa / PRESSURE_SCALE_KPA
+        powers = np.stack([np.ones_like(qs), qs, qs**2], axis=-1)  # (.., m, 3)
+        return np.sum(powers * theta_c, axis=-1), np.sum(powers * length_c, axis=-1)
+
+    def _state(self, q_kpa: np.ndarray, stage_mm: np.ndarray | float,
+               params: np.ndarray) -> np.ndarray:
+        theta, length = self._joints(q_kpa, params)
+        tip, phi, _, _ = chain_forward(theta, length, self._unpack(params)[2])
+        tip = tip + np.stack([np.asarray(stage_mm) + np.zeros(tip.shape[:-1]),
+                              np.zeros(tip.shape[:-1])], axis=-1)
+        full = np.concatenate([tip, np.degrees(phi)[..., None]], axis=-1)
+        return full[..., self._state_index]
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, dataset: Dataset) -> PCCModel:
+        """Nonlinear least squares on (u_k, x_{k+1}) pairs inside trials; returns self."""
+        unknown = [c for c in dataset.state_columns if c not in POSE_COLUMNS]
+        if unknown:
+            raise DatasetError(f"the PCC model predicts {POSE_COLUMNS} only, not {unknown}")
+        self.n_input_, self.n_state_ = dataset.n_input, dataset.n_state
+        self.state_columns_ = tuple(dataset.state_columns)
+        self.input_columns_ = tuple(dataset.input_columns)
+        self._state_index = [POSE_COLUMNS.index(c) for c in self.state_columns_]
+        has_stage = STAGE_COLUMN in dataset.columns
+        q, x_next, stage = [], [], []
+        stages = dataset.column(STAGE_COLUMN) if has_stage else np.zeros(dataset.n_samples)
+        for t in dataset.trial_ids():
+            mask = dataset.trials == t
+            q.append(dataset.inputs[mask][:-1])
+            x_next.append(dataset.states[mask][1:])
+            stage.append(stages[mask][1:])
+        q, x_next, stage = np.vstack(q), np.vstack(x_next), np.concatenate(stage)
+        if len(q) < 7 * self.n_input_ + 1:
+            raise DatasetError(f"{len(q)} pairs are too few to fit the PCC model")
+        # Residuals in units of each state's spread, so mm and deg weigh alike.
+        spread = np.where(x_next.std(axis=0) > 1e-9, x_next.std(axis=0), 1.0)
+        self.stage_mm_ = float(np.median(stage))
+
+        def residual(params: np.ndarray) -> np.ndarray:
+            return ((self._state(q, stage, params) - x_next) / spread).ravel()
+
+        m = self.n_input_
+        best = None
+        # The bending direction of each chamber is unknown: start from both signs of each.
+        for signs in np.array(np.meshgrid(*[[-1.0, 1.0]] * m)).reshape(m, -1).T:
+            theta0 = np.column_stack([np.zeros(m), 0.5 * signs, np.zeros(m)])
+            length0 = np.column_stack([np.full(m, self.arc_length_mm), np.zeros((m, 2))])
+            straights0 = np.full(m + 1, self.straight_mm)
+            p0 = np.concatenate([theta0.ravel(), length0.ravel(), straights0])
+            # Straights and the arcs' rest lengths stay physical (0 .. 10 arc lengths).
+            lower = np.full(p0.shape, -np.inf)
+            upper = np.full(p0.shape, np.inf)
+            lower[6 * m:] = 0.0
+            upper[6 * m:] = 10 * self.arc_length_mm
+            lower[3 * m: 6 * m: 3] = 0.1 * self.arc_length_mm
+            upper[3 * m: 6 * m: 3] = 10 * self.arc_length_mm
+            sol = least_squares(residual, p0, bounds=(lower, upper), x_scale="jac",
+                                max_nfev=MAX_NFEV)
+            if best is None or sol.cost < best.cost:
+                best = sol
+        self.params_ = best.x
+        self.u_low_, self.u_high_ = q.min(axis=0), q.max(axis=0)
+        log.info("PCC fitted on %d pairs: rms normalised residual %.4f", len(q),
+                 np.sqrt(2 * best.cost / best.fun.size))
+        return self
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "params_"):
+            raise NotFittedError("PCCModel is used before fit()")
+
+    # ------------------------------------------------------------------ interface
+    @property
+    def n_state(self) -> int:
+        self._check_fitted()
+        return self.n_state_
+
+    @property
+    def n_input(self) -> int:
+        self._check_fitted()
+        return self.n_input_
+
+    @property
+    def input_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pressure box of the training data, (low, high) each (m,)."""
+        self._check_fitted()
+        return self.u_low_.copy(), self.u_high_.copy()
+
+    def joint_values(self, q_kpa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(theta_rad, length_mm), each (.., m), for pressures q (.., m) in kPa."""
+        self._check_fitted()
+        return self._joints(as_features(q_kpa, self.n_input_, "q_kpa"), self.params_)
+
+    def tip_state(self, q_kpa: np.ndarray, stage_mm: float | None = None) -> np.ndarray:
+        """Tip state (.., n) for pressures (.., m) with the stage at `stage_mm`."""
+        self._check_fitted()
+        q = as_features(q_kpa, self.n_input_, "q_kpa")
+        return self._state(q, self.stage_mm_ if stage_mm is None else stage_mm, self.params_)
+
+    def jacobian(self, q_kpa: np.ndarray) -> np.ndarray:
+        """(n, m) d(tip state)/dq at pressures q (m,), in mm/kPa and deg/kPa (eq. 20)."""
+        self._check_fitted()
+        q = as_features(np.ravel(q_kpa), self.n_input_, "q_kpa")
+        theta_c, length_c, straights = self._unpack(self.params_)
+        theta, length = self._joints(q, self.params_)
+        tip, _, ends, frames = chain_forward(theta, length, straights)
+        _, _, ds, dc = _arc_terms(theta)
+        s, c, _, _ = _arc_terms(theta)
+        qs = q / PRESSURE_SCALE_KPA
+        dtheta_dq = (theta_c[:, 1] + 2 * theta_c[:, 2] * qs) / PRESSURE_SCALE_KPA
+        dlength_dq = (length_c[:, 1] + 2 * length_c[:, 2] * qs) / PRESSURE_SCALE_KPA
+        J = np.zeros((3, self.n_input_))
+        for i in range(self.n_input_):
+            # Turning arc i swings everything after its end about that end point, and
+            # reshapes the arc itself.
+            beyond = tip - ends[i]
+            d_pos_theta = (_rot(frames[i], length[i] * np.array([ds[i], dc[i]]))
+                           + np.array([-beyond[1], beyond[0]]))
+            d_pos_length = _rot(frames[i], np.array([s[i], c[i]]))
+            J[:2, i] = d_pos_theta * dtheta_dq[i] + d_pos_length * dlength_dq[i]
+            J[2, i] = np.degrees(dtheta_dq[i])
+        return J[self._state_index]
+
+    def rollout(self, X0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """X0 (B, n), U (B, K, m) -> (B, K+1, n): x0, then the static pose of each command."""
+        X0 = as_features(X0, self.n_state, "X0")
+        U = as_features(U, self.n_input, "U")
+        if X0.ndim != 2 or U.ndim != 3 or U.shape[0] != X0.shape[0]:
+            raise ModelInputError(f"rollout needs X0 (B, n) and U (B, K, m); got "
+                                  f"{X0.shape} and {U.shape}")
+        return np.concatenate([X0[:, None, :], self.tip_state(U)], axis=1)
+
+    def predict(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """x0 (n,), U (K, m) -> (K+1, n), like LiftedLinearModel.predict."""
+        return self.rollout(np.atleast_2d(x0), np.atleast_2d(U)[None])[0]
+
+    # ------------------------------------------------------------------ persistence
+    @property
+    def manifest(self) -> dict[str, Any]:
+        self._check_fitted()
+        theta_c, length_c, straights = self._unpack(self.params_)
+        return model_manifest(self, {
+            "basis": "piecewise constant curvature, eq. 17-20",
+            "theta_rad_poly": theta_c.tolist(), "length_mm_poly": length_c.tolist(),
+            "polynomial_variable": f"q_kpa / {PRESSURE_SCALE_KPA}",
+            "straights_mm": straights.tolist(),
+            "stage_mm": self.stage_mm_,
+            "arc_length_mm": self.arc_length_mm, "straight_mm": self.straight_mm,
+        })
+
+    @property
+    def n_lift(self) -> None:
+        """No lifted space: recorded as null in the manifest."""
+        return None
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        self._check_fitted()
+        return {"params": self.params_, "u_low": self.u_low_, "u_high": self.u_high_,
+                "stage_mm": np.array(self.stage_mm_)}
+
+    @classmethod
+    def from_arrays(cls, manifest: dict[str, Any], arrays: dict[str, np.ndarray]) -> PCCModel:
+        lifting = manifest["lifting"]
+        model = cls(arc_length_mm=float(lifting["arc_length_mm"]),
+                    straight_mm=float(lifting["straight_mm"]))
+        model.n_state_ = int(manifest["dims"]["n_state"])
+        model.n_input_ = int(manifest["dims"]["n_input"])
+        model.state_columns_ = tuple(manifest["state_columns"])
+        model.input_columns_ = tuple(manifest["input_columns"])
+        model._state_index = [POSE_COLUMNS.index(c) for c in model.state_columns_]
+        params = np.asarray(arrays["params"], dtype=float)
+        if params.shape != (7 * model.n_input_ + 1,):
+            raise ModelInputError(f"PCC params have shape {params.shape}, expected "
+                                  f"({7 * model.n_input_ + 1},)")
+        model.params_ = params
+        model.u_low_, model.u_high_ = arrays["u_low"], arrays["u_high"]
+        model.stage_mm_ = float(arrays["stage_mm"])
+        model.provenance = provenance_of(manifest)
+        return model

@@ -1,0 +1,60 @@
+"""Training configurations and the two presets (``paper`` and ``fast``)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from hardware.errors import ConfigError
+
+DEFAULT_HORIZON = 20
+"""R of the R-step loss; at least the MPC horizon (20 steps, 10 s at 2 Hz)."""
+
+
+class TrainConfig(BaseModel):
+    """How a neural Koopman model is trained (the EDMD/SSM/PCC fits ignore all but ridge).
+
+    schedule ``paper``: phase 1 trains the encoders, A, B and the state decoder on the
+    lifted + decoded R-step loss, phase 2 freezes all of that and trains the decoders
+    (state decoder on the rolled-out lifted states, input decoder as the encoder's inverse)
+    for ``decoder_epochs``. The decoder is part of phase 1 because the lifted loss alone is
+    minimised by a constant encoder. ``joint`` trains everything on the sum of the losses.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    batch_size: int = Field(8, ge=1)
+    lr: float = Field(1e-3, gt=0.0)
+    max_epochs: int = Field(200, ge=1)
+    decoder_epochs: int = Field(0, ge=0, description="phase 2 of the paper schedule")
+    horizon: int = Field(DEFAULT_HORIZON, ge=1, description="R of the R-step loss")
+    schedule: Literal["paper", "joint"] = "paper"
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    patience: int | None = Field(None, ge=1, description="early stopping on the validation "
+                                 "trial; None trains every epoch")
+    weight_decay: float = Field(0.0, ge=0.0)
+    lifted_weight: float = Field(1.0, ge=0.0)
+    state_weight: float = Field(1.0, ge=0.0)
+    input_weight: float = Field(1.0, ge=0.0, description="input-decoder inversion (NINK)")
+    dtype: Literal["float32", "float64"] = "float32"
+    ridge: float = Field(0.0, ge=0.0, description="ridge of the EDMD / SSM least squares")
+
+
+PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(batch_size=8, lr=1e-3, max_epochs=200, decoder_epochs=50,
+                         schedule="paper"),
+    "fast": TrainConfig(batch_size=64, lr=3e-3, max_epochs=300, schedule="joint",
+                        lr_schedule="cosine", patience=25),
+}
+
+
+def resolve_config(preset: str | TrainConfig, **overrides: object) -> TrainConfig:
+    """A preset by name (or a config) with field overrides applied."""
+    if isinstance(preset, TrainConfig):
+        base = preset
+    elif preset in PRESETS:
+        base = PRESETS[preset]
+    else:
+        raise ConfigError(f"unknown training preset {preset!r}; choose one of {list(PRESETS)}")
+    return TrainConfig(**{**base.model_dump(), **overrides}) if overrides else base

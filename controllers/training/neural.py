@@ -1,0 +1,201 @@
+"""Training loop of NINK and LINK: R-step loss, paper or joint schedule, early stopping.
+
+Deterministic on the CPU: the initial weights and the batch order come from one seeded
+``torch.Generator``. Adam runs fused (one kernel for all parameters) when this torch build
+supports it on the CPU, else with the ``foreach`` implementation.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from controllers.evaluation.regimes import trial_windows
+from controllers.models.base import BoxScaler
+from controllers.models.neural import NeuralKoopman, build_neural_model
+from controllers.training.config import TrainConfig
+from controllers.training.loss import LossTerms, decoder_terms, r_step_terms
+from hardware.dataset import Dataset
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainProgress:
+    """Reported after every epoch: phase ``encode``/``joint``/``decode``, losses (scaled)."""
+
+    phase: str
+    epoch: int
+    max_epochs: int
+    train_loss: float
+    val_loss: float | None
+
+
+ProgressCallback = Callable[[TrainProgress], None]
+
+
+def make_adam(params: list[torch.nn.Parameter], lr: float,
+              weight_decay: float) -> torch.optim.Adam:
+    """Fused Adam where the CPU build has it, else foreach (both beat the default loop)."""
+    try:
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
+    except (RuntimeError, TypeError) as e:
+        log.info("fused Adam unavailable (%s); using foreach", e)
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, foreach=True)
+
+
+def torch_generator(seed: int) -> torch.Generator:
+    """A torch.Generator seeded from np.random.SeedSequence(seed)."""
+    state = np.random.SeedSequence(seed).generate_state(2, dtype=np.uint32)
+    return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
+
+
+class _Windows:
+    """Scaled R-step windows of one dataset as tensors."""
+
+    def __init__(self, dataset: Dataset, horizon: int, state_scaler: BoxScaler,
+                 input_scaler: BoxScaler, dtype: torch.dtype) -> None:
+        X, U = trial_windows(dataset, horizon)
+        self.X = torch.as_tensor(state_scaler.transform(X), dtype=dtype)
+        self.U = torch.as_tensor(input_scaler.transform(U), dtype=dtype)
+
+    def __len__(self) -> int:
+        return len(self.X)
+
+
+@dataclass
+class _Stopper:
+    """Tracks the best validation loss and a copy of the weights that reached it."""
+
+    patience: int | None
+    best: float = float("inf")
+    best_epoch: int = -1
+    best_state: dict[str, torch.Tensor] | None = None
+    waited: int = 0
+
+    def update(self, net: torch.nn.Module, epoch: int, val: float) -> bool:
+        """Record the epoch; True when training should stop."""
+        if val < self.best:
+            self.best, self.best_epoch, self.waited = val, epoch, 0
+            self.best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            return False
+        self.waited += 1
+        return self.patience is not None and self.waited >= self.patience
+
+
+def train_neural(
+    kind: str,
+    train: Dataset,
+    val: Dataset | None,
+    config: TrainConfig,
+    seed: int,
+    progress: ProgressCallback | None = None,
+) -> tuple[NeuralKoopman, list[dict[str, float | str | None]], int]:
+    """Train NINK or LINK; returns (model, per-epoch history, best epoch).
+
+    With ``patience`` set and a validation set, training stops after ``patience`` epochs
+    without improvement and keeps the weights of the best validation epoch; otherwise it
+    runs every epoch and keeps the last weights (the paper's protocol).
+    """
+    dtype = torch.float64 if config.dtype == "float64" else torch.float32
+    generator = torch_generator(seed)
+    state_scaler = BoxScaler.fit(train.states)
+    # LINK keeps u_tilde = u in kPa, so its input is scaled without a shift.
+    input_scaler = (BoxScaler.fit(train.inputs) if kind == "nink"
+                    else BoxScaler.scale_only(train.inputs))
+    model = build_neural_model(kind, state_scaler, input_scaler, train.state_columns,
+                               train.input_columns, generator=generator, dtype=dtype)
+    net = model.net
+    data = _Windows(train, config.horizon, state_scaler, input_scaler, dtype)
+    val_data = (_Windows(val, config.horizon, state_scaler, input_scaler, dtype)
+                if val is not None else None)
+    history: list[dict[str, float | str | None]] = []
+
+    def run_phase(phase: str, params: list[torch.nn.Parameter], epochs: int,
+                  terms_fn: Callable[[torch.Tensor], LossTerms],
+                  val_terms: Callable[[torch.Tensor, torch.Tensor], LossTerms],
+                  input_w: float) -> int:
+        weights = (config.lifted_weight, config.state_weight, input_w)
+        optimizer = make_adam(params, config.lr, config.weight_decay)
+        scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=epochs)
+                     if config.lr_schedule == "cosine" else None)
+        stopper = _Stopper(config.patience)
+        for epoch in range(epochs):
+            order = torch.randperm(len(data), generator=generator)
+            total, count = 0.0, 0
+            for start in range(0, len(order), config.batch_size):
+                idx = order[start: start + config.batch_size]
+                loss = terms_fn(idx).weighted(*weights)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                total += float(loss.detach()) * len(idx)
+                count += len(idx)
+            if scheduler is not None:
+                scheduler.step()
+            v = None
+            if val_data is not None:
+                with torch.no_grad():
+                    terms = val_terms(val_data.X, val_data.U)
+                # What matters downstream: decoded states, and pressures from u_tilde.
+                v = float(terms.state + input_w * terms.inverse)
+            history.append({"phase": phase, "epoch": epoch, "train_loss": total / count,
+                            "val_loss": v, "lr": optimizer.param_groups[0]["lr"]})
+            if progress is not None:
+                progress(TrainProgress(phase, epoch, epochs, total / count, v))
+            if v is not None and stopper.update(net, epoch, v):
+                log.info("%s %s phase stopped early at epoch %d (best %d)", kind, phase,
+                         epoch, stopper.best_epoch)
+                break
+        if config.patience is not None and stopper.best_state is not None:
+            net.load_state_dict(stopper.best_state)
+            return stopper.best_epoch
+        return epoch
+
+    def full_batch(idx: torch.Tensor) -> LossTerms:
+        return r_step_terms(net, data.X[idx], data.U[idx])
+
+    def full_val(X: torch.Tensor, U: torch.Tensor) -> LossTerms:
+        return r_step_terms(net, X, U)
+
+    decoders = [p for name, p in net.named_parameters()
+                if name.startswith(("state_decoder", "input_decoder"))]
+    if config.schedule == "joint":
+        best_epoch = run_phase("joint", list(net.parameters()), config.max_epochs,
+                               full_batch, full_val, config.input_weight)
+    else:
+        first = [p for name, p in net.named_parameters() if not name.startswith("input_decoder")]
+        # The input decoder is phase 2's: its inversion term waits until then.
+        best_epoch = run_phase("encode", first, config.max_epochs, full_batch, full_val, 0.0)
+        if config.decoder_epochs:
+            for name, p in net.named_parameters():
+                p.requires_grad_(name.startswith(("state_decoder", "input_decoder")))
+            with torch.no_grad():
+                z_all = net.rollout(net.state_encoder(data.X[:, 0]),
+                                    net.encode_input(data.X[:, :-1], data.U))
+                ut_all = net.encode_input(data.X[:, :-1], data.U)
+
+            def dec_batch(idx: torch.Tensor) -> LossTerms:
+                return decoder_terms(net, data.X[idx], data.U[idx], z_all[idx], ut_all[idx])
+
+            def dec_val(X: torch.Tensor, U: torch.Tensor) -> LossTerms:
+                z = net.rollout(net.state_encoder(X[:, 0]), net.encode_input(X[:, :-1], U))
+                return decoder_terms(net, X, U, z, net.encode_input(X[:, :-1], U))
+
+            run_phase("decode", decoders, config.decoder_epochs, dec_batch, dec_val,
+                      config.input_weight)
+            for p in net.parameters():
+                p.requires_grad_(True)
+    model.sync_from_net()
+    model.tilde_bounds = _tilde_box(model, train)
+    return model, history, best_epoch
+
+
+def _tilde_box(model: NeuralKoopman, train: Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """The box of u_tilde over the training data: the encoder's image for NINK."""
+    u_tilde = model.encode_input(train.states, train.inputs)
+    return u_tilde.min(axis=0), u_tilde.max(axis=0)

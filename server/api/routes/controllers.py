@@ -1,0 +1,20 @@
+"""Controllers: which methods exist, the model kind each needs and its active model."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from server.api.deps import ConsoleDep
+from server.api.schemas import ControllerPublic
+from server.registry import CONTROLLER_DESCRIPTIONS, CONTROLLER_MODEL_KIND
+
+router = APIRouter(prefix="/controllers", tags=["controllers"])
+
+
+@router.get("", response_model=list[ControllerPublic])
+def list_controllers(console: ConsoleDep) -> list[ControllerPublic]:
+    active = {m.kind: m.id for m in console.registry.list_models() if m.is_active}
+    return [ControllerPublic(name=name, model_kind=kind,
+                             description=CONTROLLER_DESCRIPTIONS[name],
+                             active_model_id=active.get(kind))
+            for name, kind in CONTROLLER_MODEL_KIND.items()]

@@ -1,0 +1,44 @@
+"""Jobs: submit a trial (202 + id), list, show status and progress, cancel."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Query, status
+
+from server.api.deps import ConsoleDep, OperatorDep
+from server.api.schemas import JobCreate, JobPublic, JobState, Page
+from server.db import jobs as job_store
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+
+
+def job_public(console: ConsoleDep, job_id: int) -> JobPublic:
+    with console.db.session() as s:
+        return JobPublic.model_validate(job_store.get_job(s, job_id))
+
+
+@router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=JobPublic)
+def submit_job(request: JobCreate, console: ConsoleDep, operator: OperatorDep) -> JobPublic:
+    """Queue an open-loop trial; the target and model are checked before it is queued."""
+    return job_public(console, console.submit_trial(request, operator))
+
+
+@router.get("", response_model=Page[JobPublic])
+def list_jobs(console: ConsoleDep, state: JobState | None = None,
+              offset: int = Query(0, ge=0), limit: int = Query(50, ge=1, le=500)
+              ) -> Page[JobPublic]:
+    with console.db.session() as s:
+        rows, total = job_store.list_jobs(s, state, offset, limit)
+        items = [JobPublic.model_validate(r) for r in rows]
+    return Page[JobPublic](items=items, total=total, offset=offset, limit=limit)
+
+
+@router.get("/{job_id}", response_model=JobPublic)
+def get_job(job_id: int, console: ConsoleDep) -> JobPublic:
+    return job_public(console, job_id)
+
+
+@router.post("/{job_id}/cancel", response_model=JobPublic)
+def cancel_job(job_id: int, console: ConsoleDep, _operator: OperatorDep) -> JobPublic:
+    """A queued job ends at once; a running one stops before its next rig command."""
+    console.worker.cancel(job_id)
+    return job_public(console, job_id)

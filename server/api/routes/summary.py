@@ -1,0 +1,43 @@
+"""Table I / Table II aggregates per controller, the numbers the experiment reports print."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import asdict
+
+from fastapi import APIRouter
+
+from controllers.metrics_tables import table1_row, table2_row
+from server.api.deps import ConsoleDep
+from server.api.schemas import Table1Row, Table2Row
+from server.db import trials as trial_store
+from server.db.tables import TrialRow
+
+router = APIRouter(prefix="/summary", tags=["summary"])
+
+
+def _by_controller(console: ConsoleDep, experiment: str | None) -> dict[str, list[TrialRow]]:
+    where = trial_store.TrialFilter(status="succeeded", experiment=experiment)
+    with console.db.session() as s:
+        rows = trial_store.finished_trials(s, where)
+    groups: dict[str, list[TrialRow]] = defaultdict(list)
+    for row in rows:
+        groups[row.controller].append(row)
+    return dict(sorted(groups.items()))
+
+
+@router.get("/table1", response_model=list[Table1Row])
+def table1(console: ConsoleDep, experiment: str | None = "exp1") -> list[Table1Row]:
+    """Position errors per controller (AVG, STD, MAX, Acc 1.5 / 3.5 mm) of the succeeded
+    trials of `experiment` (omit it with ?experiment= for every trial)."""
+    return [Table1Row(**asdict(table1_row(c, [r.position_error_mm for r in rows])))
+            for c, rows in _by_controller(console, experiment or None).items()]
+
+
+@router.get("/table2", response_model=list[Table2Row])
+def table2(console: ConsoleDep, experiment: str | None = "exp2") -> list[Table2Row]:
+    """Position and orientation AVG/STD and mean time to stable per controller."""
+    return [Table2Row(**asdict(table2_row(
+        c, [r.position_error_mm for r in rows], [r.orientation_error_deg for r in rows],
+        [r.time_to_stable_s for r in rows]))) for c, rows in
+        _by_controller(console, experiment or None).items()]

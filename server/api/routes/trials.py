@@ -1,0 +1,131 @@
+"""Trials: list with filters and paging, one trial with its time series, CSV export."""
+
+from __future__ import annotations
+
+import csv
+import io
+from datetime import datetime
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Query
+from fastapi.responses import Response
+
+from server.api.deps import ConsoleDep
+from server.api.schemas import Page, PosePublic, TrialDetail, TrialPublic, TrialSamplePublic
+from server.db import trials as trial_store
+from server.db.tables import TrialRow, TrialSampleRow
+
+router = APIRouter(prefix="/trials", tags=["trials"])
+
+SAMPLE_CSV_COLUMNS = (
+    "trial_id", "seq", "time_s", "phase", "stage_mm", "p1_cmd_kpa", "p2_cmd_kpa",
+    "p1_meas_kpa", "p2_meas_kpa", "predicted_x_mm", "predicted_y_mm", "predicted_theta_deg",
+    "measured_x_mm", "measured_y_mm", "measured_theta_deg",
+)
+TRIAL_CSV_COLUMNS = (
+    "id", "job_id", "experiment", "controller", "model_id", "model_hash", "status",
+    "target_x_mm", "target_y_mm", "target_theta_deg", "imaging_budget", "stage_offset_mm",
+    "steps", "final_x_mm", "final_y_mm", "final_theta_deg", "position_error_mm",
+    "orientation_error_deg", "time_to_stable_s", "images_used", "clipped_steps", "seed",
+    "plant_config_hash", "software_version", "operator", "error", "started_at", "finished_at",
+)
+
+
+def trial_filter(
+    since: Annotated[datetime | None, Query(description="started at or after (ISO 8601)")] = None,
+    until: Annotated[datetime | None, Query(description="started before (ISO 8601)")] = None,
+    controller: str | None = None,
+    model_id: int | None = None,
+    status: str | None = None,
+    experiment: str | None = None,
+) -> trial_store.TrialFilter:
+    return trial_store.TrialFilter(since, until, controller, model_id, status, experiment)
+
+
+FilterDep = Annotated[trial_store.TrialFilter, Depends(trial_filter)]
+
+
+def _pose(row: Any, prefix: str) -> PosePublic | None:
+    x, y = getattr(row, f"{prefix}_x_mm"), getattr(row, f"{prefix}_y_mm")
+    if x is None or y is None:
+        return None
+    return PosePublic(x_mm=x, y_mm=y, theta_deg=getattr(row, f"{prefix}_theta_deg"))
+
+
+def _trial_fields(row: TrialRow) -> dict[str, Any]:
+    fields = {name: getattr(row, name) for name in TrialPublic.model_fields
+              if hasattr(row, name)}
+    fields.update(target=_pose(row, "target"), initial_pose=_pose(row, "initial"),
+                  final_pose=_pose(row, "final"))
+    return fields
+
+
+def trial_public(row: TrialRow) -> TrialPublic:
+    return TrialPublic(**_trial_fields(row))
+
+
+def sample_public(row: TrialSampleRow) -> TrialSamplePublic:
+    return TrialSamplePublic(
+        seq=row.seq, time_s=row.time_s, phase=row.phase, stage_mm=row.stage_mm,
+        commanded_kpa=row.commanded_kpa, measured_kpa=row.measured_kpa,
+        predicted_pose=_pose(row, "predicted"), measured_pose=_pose(row, "measured"))
+
+
+def _csv(header: tuple[str, ...], rows: list[list[Any]], filename: str) -> Response:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows([["" if v is None else v for v in r] for r in rows])
+    return Response(buf.getvalue(), media_type="text/csv",
+                    headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
+def _pair(values: list[Any] | None) -> list[Any]:
+    values = list(values or [])
+    return (values + [None, None])[:2]
+
+
+@router.get("", response_model=Page[TrialPublic])
+def list_trials(console: ConsoleDep, where: FilterDep, offset: int = Query(0, ge=0),
+                limit: int = Query(50, ge=1, le=500)) -> Page[TrialPublic]:
+    """Newest first."""
+    with console.db.session() as s:
+        rows, total = trial_store.list_trials(s, where, offset, limit)
+        items = [trial_public(r) for r in rows]
+    return Page[TrialPublic](items=items, total=total, offset=offset, limit=limit)
+
+
+@router.get("/export.csv", response_class=Response,
+            responses={200: {"content": {"text/csv": {}}}})
+def export_trials(console: ConsoleDep, where: FilterDep) -> Response:
+    """Every trial matching the filters, one row each (newest first)."""
+    with console.db.session() as s:
+        rows, _ = trial_store.list_trials(s, where, 0, 1_000_000)
+        table = [[_csv_value(getattr(r, c)) for c in TRIAL_CSV_COLUMNS] for r in rows]
+    return _csv(TRIAL_CSV_COLUMNS, table, "trials.csv")
+
+
+def _csv_value(value: Any) -> Any:
+    return value.isoformat() if isinstance(value, datetime) else value
+
+
+@router.get("/{trial_id}", response_model=TrialDetail)
+def get_trial(trial_id: int, console: ConsoleDep) -> TrialDetail:
+    """One trial with its commanded and measured pressures, predicted and measured poses."""
+    with console.db.session() as s:
+        row = trial_store.get_trial(s, trial_id, with_samples=True)
+        return TrialDetail(**_trial_fields(row), provenance=row.provenance,
+                           samples=[sample_public(x) for x in row.samples])
+
+
+@router.get("/{trial_id}/samples.csv", response_class=Response,
+            responses={200: {"content": {"text/csv": {}}}})
+def export_samples(trial_id: int, console: ConsoleDep) -> Response:
+    """One trial's time series as CSV (units in the column names)."""
+    with console.db.session() as s:
+        row = trial_store.get_trial(s, trial_id, with_samples=True)
+        table = [[trial_id, x.seq, x.time_s, x.phase, x.stage_mm, *_pair(x.commanded_kpa),
+                  *_pair(x.measured_kpa), x.predicted_x_mm, x.predicted_y_mm,
+                  x.predicted_theta_deg, x.measured_x_mm, x.measured_y_mm,
+                  x.measured_theta_deg] for x in row.samples]
+    return _csv(SAMPLE_CSV_COLUMNS, table, f"trial-{trial_id}.csv")

@@ -1,0 +1,284 @@
+"""The FastAPI app: the lifespan that builds the console and the state the routes share.
+
+Lifespan order (and its reverse on the way down): open the database and migrate it to head;
+open the hardware session; load the model registry (and, on a first start, collect and
+train the defaults); start the viser scene; start the worker thread. :class:`ConsoleState`
+is what the routes and the 3D scene call; it implements the scene's ``SceneBackend``, so
+the scene and the REST API share one validation path and one queue.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator, Callable
+from contextlib import ExitStack, asynccontextmanager
+from typing import Any
+
+import numpy as np
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import RedirectResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import ValidationError
+
+from hardware.errors import ConfigError
+from hardware.pose import Pose
+from hardware.session import RigConfig, RigSession, open_session
+from hardware.version import software_version
+from server.api.schemas import (
+    DatasetCollect,
+    ExperimentCreate,
+    HealthPublic,
+    JobCreate,
+    ModelTrain,
+    PosePublic,
+)
+from server.bootstrap import BootstrapProgress, bootstrap
+from server.db import jobs as job_store
+from server.db import migrate
+from server.db import trials as trial_store
+from server.db.engine import Database
+from server.errors import ConflictError, UnavailableError
+from server.events import EventBus
+from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry
+from server.scene.backend import (
+    ActiveJob,
+    ModelChoice,
+    SceneState,
+    TargetPose,
+    TrialOutcome,
+)
+from server.settings import Settings, get_settings
+from server.worker import Toolkit, Worker
+
+log = logging.getLogger(__name__)
+
+API_PREFIX = "/api/v1"
+DOCS_URL = "/api/docs"
+OPENAPI_URL = f"{API_PREFIX}/openapi.json"
+DASHBOARD_PATH = "/dashboard"
+
+RigOpener = Callable[[RigConfig], RigSession]
+
+
+class ConsoleState:
+    """The console's parts and the operations the API and the scene share (thread-safe)."""
+
+    def __init__(self, settings: Settings, db: Database, session: RigSession,
+                 registry: ModelRegistry, worker: Worker, bus: EventBus) -> None:
+        self.settings = settings
+        self.db = db
+        self.session = session
+        self.registry = registry
+        self.worker = worker
+        self.bus = bus
+        self.scene: Any = None
+
+    # ----------------------------------------------------------------- submissions
+    def submit_trial(self, request: JobCreate, operator: str) -> int:
+        """Check the model and the target now (clear 4xx), then queue the trial."""
+        row = self.registry.resolve(request.controller, request.model_id)
+        stage_mm = self.worker.snapshot.get().stage_mm + request.stage_offset_mm
+        self.registry.check_reachable(row, request.target.x_mm, request.target.y_mm, stage_mm)
+        params = request.model_dump(mode="json")
+        params["model_id"] = row.id
+        return self.worker.submit("trial", params, operator)
+
+    def submit_collect(self, request: DatasetCollect, operator: str) -> int:
+        name = request.name or self.registry.unique_name(
+            "collected", self.registry.dataset_name_taken)
+        if self.registry.dataset_name_taken(name):
+            raise ConflictError(f"a dataset named {name!r} exists already")
+        return self.worker.submit("collect", {**request.model_dump(mode="json"), "name": name},
+                                  operator)
+
+    def submit_train(self, request: ModelTrain, operator: str) -> int:
+        self.registry.get_dataset(request.dataset_id)
+        name = request.name or self.registry.unique_name(
+            f"{request.kind}-d{request.dataset_id}-s{request.seed}", self.registry.model_name_taken)
+        if self.registry.model_name_taken(name):
+            raise ConflictError(f"a model named {name!r} exists already")
+        return self.worker.submit("train", {**request.model_dump(mode="json"), "name": name},
+                                  operator)
+
+    def submit_experiment(self, request: ExperimentCreate, operator: str) -> int:
+        if self.worker.toolkit.run_experiment is None:
+            raise UnavailableError(
+                "experiments need controllers.experiments.run_experiment, which this build "
+                "does not have; run single trials instead")
+        return self.worker.submit("experiment", request.model_dump(mode="json"), operator)
+
+    def delete_model(self, model_id: int) -> None:
+        """Delete a model unless a queued or running job is about to use it."""
+        self.registry.get_model(model_id)
+        with self.db.session() as s:
+            waiting = [j.id for j in job_store.list_jobs(s, limit=10_000)[0]
+                       if j.state in job_store.UNFINISHED and j.params.get("model_id") == model_id]
+        if waiting:
+            raise ConflictError(f"model {model_id} is used by jobs {waiting}; cancel them first")
+        self.registry.delete(model_id)
+
+    # ----------------------------------------------------------------- health
+    def health(self) -> HealthPublic:
+        snap = self.worker.snapshot.get()
+        active = self.worker.active
+        return HealthPublic(
+            version=software_version(), backend=self.settings.hardware_backend,
+            connected=snap.connected, estop_latched=self.worker.latched.is_set(),
+            pressures_kpa=list(snap.pressures_kpa), stage_mm=snap.stage_mm,
+            last_pose=PosePublic.from_pose(snap.last_pose), rig_time_s=snap.time_s,
+            active_job_id=None if active is None else active.job_id,
+            queued_jobs=len(self.worker.queued_ids()),
+            token_required=self.settings.token_required,
+            scene_url=None if self.scene is None else self.scene.url,
+        )
+
+    # ----------------------------------------------------------------- SceneBackend
+    def submit_job(self, *, target_x_mm: float, target_y_mm: float,
+                   target_theta_deg: float | None, controller: str, model_id: int | None,
+                   imaging_budget: int, stage_offset_mm: float) -> int:
+        try:
+            request = JobCreate(
+                target={"x_mm": target_x_mm, "y_mm": target_y_mm, "theta_deg": target_theta_deg},
+                controller=controller, model_id=model_id,
+                imaging_budget=imaging_budget, stage_offset_mm=stage_offset_mm)
+        except (ValidationError, ValueError) as e:
+            raise ConfigError(f"invalid job request: {e}") from e
+        return self.submit_trial(request, self.settings.operator)
+
+    def cancel_job(self, job_id: int) -> None:
+        self.worker.cancel(job_id)
+
+    def estop(self) -> None:
+        self.worker.estop()
+
+    def reset_estop(self) -> None:
+        self.worker.reset_estop()
+
+    def list_controllers(self) -> list[str]:
+        return list(CONTROLLER_MODEL_KIND)
+
+    def list_models(self) -> list[ModelChoice]:
+        return [ModelChoice(model_id=m.id, kind=m.kind, name=m.name, active=m.is_active)
+                for m in self.registry.list_models()]
+
+    def latest_state(self) -> SceneState:
+        snap = self.worker.snapshot.get()
+        workspace = self.registry.default_workspace()
+        return SceneState(
+            connected=snap.connected, pose=snap.last_pose, pressures_kpa=snap.pressures_kpa,
+            stage_mm=snap.stage_mm, estop_latched=self.worker.latched.is_set(),
+            backbone_mm=snap.backbone_mm,
+            workspace_boundary_mm=None if workspace is None else workspace.polygon_mm,
+            active_job=self._active_job(),
+        )
+
+    def _active_job(self) -> ActiveJob | None:
+        active = self.worker.active
+        if active is None or active.kind != "trial":
+            return None
+        p = active.params
+        t = p["target"]
+        predicted = np.array(active.predicted_states) if active.predicted_states else None
+        return ActiveJob(
+            job_id=active.job_id, status="running", controller=p["controller"],
+            model_id=p["model_id"], target=TargetPose(t["x_mm"], t["y_mm"], t.get("theta_deg")),
+            stage_offset_mm=p.get("stage_offset_mm") or 0.0, progress=active.progress,
+            predicted_states=predicted,
+        )
+
+    def last_trial_result(self) -> TrialOutcome | None:
+        with self.db.session() as s:
+            rows, _ = trial_store.list_trials(s, trial_store.TrialFilter(), limit=20)
+            row = next((r for r in rows if r.status != "running"), None)
+            if row is None:
+                return None
+            full = trial_store.get_trial(s, row.id, with_samples=True)
+            predicted = [(x.predicted_x_mm, x.predicted_y_mm) for x in full.samples
+                         if x.predicted_x_mm is not None and x.predicted_y_mm is not None]
+        final = None
+        if row.final_x_mm is not None and row.final_y_mm is not None:
+            final = Pose(row.final_x_mm, row.final_y_mm, row.final_theta_deg or 0.0)
+        return TrialOutcome(
+            trial_id=row.id, job_id=row.job_id, status=row.status, controller=row.controller,
+            model_id=row.model_id,
+            target=TargetPose(row.target_x_mm, row.target_y_mm, row.target_theta_deg),
+            final_pose=final, position_error_mm=row.position_error_mm,
+            orientation_error_deg=row.orientation_error_deg,
+            time_to_stable_s=row.time_to_stable_s,
+            predicted_states=np.array(predicted) if predicted else None,
+        )
+
+
+def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
+                  toolkit: Toolkit, progress: BootstrapProgress | None) -> ConsoleState:
+    """Build every part in lifespan order; `stack` tears them down in reverse."""
+    db = Database.from_url(settings.resolved_database_url)
+    stack.callback(db.dispose)
+    migrate.upgrade(db.engine)
+    with db.session() as s:
+        stale = job_store.fail_unfinished(s, "the console stopped while the job was open")
+    if stale:
+        log.warning("%d jobs left open by an earlier run were marked failed", stale)
+
+    session = open_rig(settings.rig_config())
+    stack.callback(session.close)
+
+    registry = ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model)
+    bootstrap(settings, session, registry, toolkit, progress)
+
+    bus = EventBus()
+    worker = Worker(db, session, registry, bus, toolkit, control_steps=settings.trial_steps,
+                    max_queued=settings.max_queued_jobs, idle_refresh_s=settings.stream_interval_s)
+    state = ConsoleState(settings, db, session, registry, worker, bus)
+
+    if settings.scene_enabled:
+        from server.scene import SceneConfig, start_scene
+
+        state.scene = start_scene(state, SceneConfig(host=settings.host,
+                                                     port=settings.viser_port))
+        stack.callback(state.scene.stop)
+
+    worker.start()
+    stack.callback(worker.stop)
+    return state
+
+
+def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_session,
+               toolkit: Toolkit | None = None,
+               bootstrap_progress: BootstrapProgress | None = None) -> FastAPI:
+    """The console app; `open_rig` and `toolkit` are injectable so tests can use fakes."""
+    settings = settings or get_settings()
+    settings.check_serving()
+    toolkit = toolkit or Toolkit()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        with ExitStack() as stack:
+            app.state.console = build_console(settings, stack, open_rig, toolkit,
+                                              bootstrap_progress)
+            yield
+
+    from server.api.errors import install_error_handlers
+    from server.api.router import api_router
+
+    app = FastAPI(title="Catheter console", version=software_version(), lifespan=lifespan,
+                  docs_url=DOCS_URL, redoc_url=None, openapi_url=OPENAPI_URL)
+    app.state.settings = settings
+    install_error_handlers(app)
+    app.include_router(api_router, prefix=API_PREFIX)
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
+                           allow_methods=["GET", "POST", "DELETE"],
+                           allow_headers=["Authorization", "Content-Type"])
+    if settings.static_dir.is_dir():
+        app.mount(DASHBOARD_PATH, StaticFiles(directory=settings.static_dir, html=True),
+                  name="dashboard")
+    else:
+        log.warning("no dashboard: %s is not a folder", settings.static_dir)
+
+    @app.get("/", include_in_schema=False)
+    def root() -> RedirectResponse:
+        return RedirectResponse(f"{DASHBOARD_PATH}/")
+
+    return app

@@ -1,0 +1,102 @@
+"""First start on the simulator: collect the default dataset and train the default models.
+
+Everything is cached under the data directory (``datasets/default``, ``models/default-<kind>``)
+and recorded in the store, so a later start finds the rows and returns at once; a store that
+was deleted is rebuilt from the cached folders without collecting or training again. The
+preset ``paper`` uses the paper's protocol (2,586 samples) and the ``paper`` training preset;
+``small`` a short protocol and the ``fast`` preset (a quick first look); ``off`` skips it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hardware.dataset import MANIFEST_NAME, Dataset
+from hardware.errors import ConfigError
+from hardware.session import RigSession
+from server.db.tables import DatasetRow
+from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry, to_json
+from server.settings import Settings
+
+log = logging.getLogger(__name__)
+
+BootstrapProgress = Callable[[str, int, int], None]
+"""progress(step, done, total): step is "collect" or "train <kind>"."""
+
+DEFAULT_DATASET = "default"
+DEFAULT_KINDS = tuple(dict.fromkeys(CONTROLLER_MODEL_KIND.values()))
+PROTOCOL_SIZES = {"paper": (500, 500, 500, 500, 586), "small": (150, 150, 150, 150)}
+TRAINING_PRESET = {"paper": "paper", "small": "fast"}
+BOOTSTRAP_SEED = 0
+OPERATOR = "bootstrap"
+
+
+def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, toolkit: Any,
+              progress: BootstrapProgress | None = None) -> None:
+    """Make sure a dataset and one active model per kind exist (simulator only)."""
+    if settings.bootstrap == "off":
+        return
+    if not session.is_simulated:
+        log.info("real rig: no automatic collection; collect a dataset through the API")
+        return
+    report = progress or (lambda step, done, total: None)
+    dataset_row = _default_dataset(settings, session, registry, toolkit, report)
+    preset = TRAINING_PRESET[settings.bootstrap]
+    for kind in DEFAULT_KINDS:
+        if registry.list_models(kind):
+            continue
+        try:
+            _default_model(kind, dataset_row, preset, registry, toolkit, report)
+        except ConfigError as e:
+            log.error("no default %s model: %s", kind, e)
+
+
+def _default_dataset(settings: Settings, session: RigSession, registry: ModelRegistry,
+                     toolkit: Any, report: BootstrapProgress) -> DatasetRow:
+    rows = registry.list_datasets()
+    if rows:
+        return rows[0]
+    folder = registry.datasets_dir / DEFAULT_DATASET
+    if (folder / MANIFEST_NAME).is_file():
+        log.info("registering the cached dataset %s", folder)
+        dataset = Dataset.load(folder)
+        return registry.add_dataset(dataset, DEFAULT_DATASET, "bootstrap", OPERATOR,
+                                    folder=folder)
+    protocol = toolkit.collection_protocol(trial_sizes=PROTOCOL_SIZES[settings.bootstrap])
+    log.info("first start: collecting the default dataset (%d samples)", protocol.n_samples)
+    with session.claim("console bootstrap"):
+        dataset = toolkit.collect_dataset(
+            session, protocol, seed=BOOTSTRAP_SEED,
+            progress=lambda done, total: report("collect", done, total))
+    return registry.add_dataset(dataset, DEFAULT_DATASET, "bootstrap", OPERATOR)
+
+
+def _default_model(kind: str, dataset_row: DatasetRow, preset: str, registry: ModelRegistry,
+                   toolkit: Any, report: BootstrapProgress) -> None:
+    name = f"default-{kind}"
+    folder = registry.models_dir / name
+    if folder.is_dir():
+        log.info("registering the cached model %s", folder)
+        model = toolkit.load_model(folder)
+        metrics = to_json(model.manifest()).get("metrics", {})
+        registry.add_model(model, name=name, kind=kind, dataset_id=dataset_row.id,
+                           preset=preset, seed=BOOTSTRAP_SEED, metrics=metrics,
+                           operator=OPERATOR, activate=True, folder=Path(folder))
+        return
+    log.info("first start: training the default %s model (preset %s)", kind, preset)
+    dataset = Dataset.load(dataset_row.path)
+    step = f"train {kind}"
+
+    def on_progress(*args: Any) -> None:
+        done, total = (args[0], args[1]) if len(args) > 1 else (args[0], 1.0)
+        report(step, int(100 * float(done) / float(total or 1)), 100)
+
+    model, train_report = toolkit.train_model(kind, dataset, preset=preset, seed=BOOTSTRAP_SEED,
+                                              state_columns=None, progress=on_progress)
+    registry.add_model(model, name=name, kind=kind, dataset_id=dataset_row.id, preset=preset,
+                       seed=BOOTSTRAP_SEED, metrics=to_json(train_report), operator=OPERATOR,
+                       activate=True)
+    report(step, 100, 100)

@@ -1,0 +1,214 @@
+"""Algorithm 1 through a session: open loop, imaging budget, stage offset, stable detector,
+and the workspace check, on a fake rig whose plant is a known linear system."""
+
+from __future__ import annotations
+
+import threading
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from test_mpc import ToyLinearModel
+
+from controllers.control import (
+    StableDetector,
+    Target,
+    TrialCancelledError,
+    Workspace,
+    build_controller,
+    imaging_steps,
+    run_open_loop_trial,
+)
+from hardware.errors import ConfigError, UnreachableTargetError
+from hardware.limits import SafetyLimits
+from hardware.pose import Pose
+
+PERIOD_S = 0.5
+
+
+class FakeRig:
+    """The slice of RigSession the planner uses, over a linear plant stepped per period."""
+
+    def __init__(self, plant: ToyLinearModel, stage_speed_mm_s: float = 10.0) -> None:
+        self.config = SimpleNamespace(control_period_s=PERIOD_S)
+        self.limits = SafetyLimits()
+        self.plant = plant
+        self.x = np.zeros(2)
+        self.p = np.zeros(2)
+        self.t = 0.0
+        self.stage = 0.0
+        self.stage_goal = 0.0
+        self.stage_speed = stage_speed_mm_s
+        self.images = 0
+        self.commands: list[np.ndarray] = []
+
+    def measure_pose(self) -> Pose:
+        self.images += 1
+        return Pose(self.x[0] + self.stage, self.x[1], 0.0)
+
+    def set_pressures_kpa(self, p: np.ndarray) -> None:
+        self.p = self.limits.check_pressures(p)
+        self.commands.append(self.p.copy())
+
+    def read_pressures_kpa(self) -> np.ndarray:
+        return self.p.copy()
+
+    def wait_s(self, dt_s: float) -> None:
+        for _ in range(int(round(dt_s / PERIOD_S))):
+            self.x = self.plant.A @ self.x + self.plant.B @ self.p
+        move = self.stage_speed * dt_s
+        self.stage += float(np.clip(self.stage_goal - self.stage, -move, move))
+        self.t += dt_s
+
+    def now_s(self) -> float:
+        return self.t
+
+    def stage_mm(self) -> float:
+        return self.stage
+
+    def move_stage_mm(self, x_mm: float) -> None:
+        self.stage_goal = self.limits.check_stage(x_mm)
+
+    def stage_moving(self) -> bool:
+        return abs(self.stage - self.stage_goal) > 1e-9
+
+
+def controller_for(model: ToyLinearModel):
+    return build_controller("ssm", model, SafetyLimits(), PERIOD_S)
+
+
+def test_an_exact_model_reaches_the_target_open_loop() -> None:
+    model = ToyLinearModel()
+    rig = FakeRig(model)
+    target = Target(20.0, 15.0)
+    result = run_open_loop_trial(rig, controller_for(model), target, steps=30)
+    assert result.error_mm < 0.05
+    assert result.error_deg is None and result.stable
+    assert 0.0 < result.time_to_stable_s < 30 * PERIOD_S + 5.0
+    assert len(rig.commands) == 30 and result.images_used == 0
+    phases = [s.phase for s in result.samples]
+    assert phases[0] == "initial" and phases.count("move") == 30 and phases[-1] == "settle"
+    assert "image" not in phases
+    assert np.abs(np.diff(rig.commands, axis=0)).max() <= 20.0 + 1e-9
+    moves = [s for s in result.samples if s.phase == "move"]
+    assert moves[-1].predicted[2] is None  # a position model predicts no heading
+    assert np.allclose(moves[-1].predicted[:2], target.position_mm, atol=0.05)
+
+
+def test_images_during_the_motion_shrink_a_model_error() -> None:
+    model = ToyLinearModel()
+    plant = ToyLinearModel(B=model.B * 1.25)  # the real catheter bends 25 % more
+    target = Target(20.0, 15.0)
+    errors = {}
+    for budget in (0, 2, 8):
+        result = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30,
+                                     imaging_budget=budget)
+        assert result.images_used == budget
+        assert sum(s.phase == "image" for s in result.samples) == budget
+        errors[budget] = result.error_mm
+    assert errors[0] > 3.0  # open loop keeps the model's error
+    assert errors[8] < errors[2] < errors[0]
+    assert errors[8] < 0.2 * errors[0]
+
+
+def test_unlimited_images_run_closed_loop_every_step() -> None:
+    model = ToyLinearModel()
+    result = run_open_loop_trial(FakeRig(ToyLinearModel(B=model.B * 0.8)),
+                                 controller_for(model), Target(20.0, 15.0), 12,
+                                 imaging_budget=100)
+    assert result.images_used == 11
+    assert result.error_mm < 0.3
+
+
+def test_imaging_steps_are_evenly_spaced() -> None:
+    assert imaging_steps(10, 0) == []
+    assert imaging_steps(10, 1) == [5]
+    assert imaging_steps(12, 3) == [3, 6, 9]
+    assert imaging_steps(10, 9) == list(range(1, 10))
+    assert imaging_steps(10, 50) == list(range(1, 10))
+    with pytest.raises(Exception, match="imaging budget"):
+        imaging_steps(10, -1)
+
+
+def test_an_unreachable_target_is_refused_with_the_nearest_point_before_moving() -> None:
+    model = ToyLinearModel()
+    rig = FakeRig(model)
+    with pytest.raises(UnreachableTargetError, match="nearest reachable point") as info:
+        run_open_loop_trial(rig, controller_for(model), Target(-10.0, 0.0), 20)
+    # the pressure box 0..60 kPa maps onto a parallelogram with a corner at the origin
+    assert np.allclose(info.value.nearest, (0.0, 0.0), atol=0.05)
+    assert rig.commands == []
+
+
+def test_the_workspace_reports_the_nearest_point_on_an_edge() -> None:
+    model = ToyLinearModel()
+    ws = Workspace.of_lifted_model(model, np.zeros(2), SafetyLimits())
+    corner_a, corner_b = model.steady_state(np.array([60.0, 0.0])), model.steady_state(
+        np.array([60.0, 60.0]))
+    mid = (corner_a + corner_b) / 2
+    normal = np.array([corner_b[1] - corner_a[1], corner_a[0] - corner_b[0]])
+    normal /= np.linalg.norm(normal)
+    outside = mid + 5.0 * normal
+    where = ws.locate(outside)
+    assert where.distance == pytest.approx(5.0, abs=1e-3)
+    assert np.allclose(where.point, mid, atol=1e-3)
+    assert np.allclose(where.pressures_kpa, [60.0, 30.0], atol=1e-3)
+    inside = ws.locate(model.steady_state(np.array([12.0, 33.0])))
+    assert inside.distance == 0.0 and np.allclose(inside.pressures_kpa, [12.0, 33.0])
+    with pytest.raises(UnreachableTargetError):
+        ws.check(Target(*outside))
+    assert np.allclose(ws.check(Target(*mid + 0.3 * normal)), mid + 0.3 * normal)
+
+
+def test_the_stage_offset_moves_the_tip_after_the_plan() -> None:
+    model = ToyLinearModel()
+    rig = FakeRig(model)
+    result = run_open_loop_trial(rig, controller_for(model), Target(20.0, 15.0), 30,
+                                 stage_offset_mm=5.0)
+    assert rig.stage == pytest.approx(5.0)
+    assert result.final_pose.x_mm == pytest.approx(25.0, abs=0.05)
+    assert any(s.phase == "stage" for s in result.samples)
+
+
+def test_a_cancelled_trial_stops_commanding() -> None:
+    model = ToyLinearModel()
+    rig = FakeRig(model)
+    stop = threading.Event()
+
+    def on_sample(sample) -> None:
+        if sample.phase == "move" and len(rig.commands) == 3:
+            stop.set()
+
+    with pytest.raises(TrialCancelledError):
+        run_open_loop_trial(rig, controller_for(model), Target(20.0, 15.0), 30,
+                            on_sample=on_sample, cancel=stop)
+    assert len(rig.commands) == 3
+
+
+def test_a_controller_for_another_period_is_refused() -> None:
+    model = ToyLinearModel()
+    controller = build_controller("ssm", model, SafetyLimits(), control_period_s=1.0)
+    with pytest.raises(ConfigError, match="period"):
+        run_open_loop_trial(FakeRig(model), controller, Target(20.0, 15.0), 5)
+
+
+def test_the_stable_detector_waits_for_a_full_still_window() -> None:
+    det = StableDetector(window_s=2.0, position_tol_mm=0.3, orientation_tol_deg=1.0)
+    assert not det.add(0.0, Pose(10.0, 0.0, 0.0))
+    assert not det.add(1.0, Pose(10.1, 0.0, 0.0))
+    assert det.add(2.0, Pose(10.2, 0.0, 0.5))
+    assert det.stable_since_s == 0.0
+    assert not det.add(3.0, Pose(11.0, 0.0, 0.0))  # a jump breaks it
+    assert not det.add(4.0, Pose(11.0, 0.0, 0.0))
+    assert det.add(5.0, Pose(11.0, 0.1, 0.0)) and det.stable_since_s == 3.0
+
+
+def test_the_stable_detector_rejects_creep_and_turning() -> None:
+    creeping = StableDetector(window_s=2.0)
+    assert not any(creeping.add(0.5 * i, Pose(10.0 + 0.1 * i, 0.0, 0.0)) for i in range(20))
+    turning = StableDetector(window_s=2.0)
+    assert not any(turning.add(0.5 * i, Pose(10.0, 0.0, 0.6 * i)) for i in range(20))
+    with pytest.raises(ConfigError, match="time order"):
+        turning.add(1.0, Pose(0.0, 0.0, 0.0))
+    with pytest.raises(ConfigError, match="window_s"):
+        StableDetector(window_s=0.0)

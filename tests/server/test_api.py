@@ -1,0 +1,298 @@
+"""The REST API on a fake rig: every endpoint's success and its errors (never a 500)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import pytest
+
+from controllers.metrics_tables import table1_row
+from hardware.dataset import CSV_NAME
+
+API = "/api/v1"
+
+
+def inside(console) -> dict:
+    """A target at the centroid of the workspace hull (reachable)."""
+    polygon = console.state.registry.default_workspace().polygon_mm[:-1]
+    x, y = polygon.mean(axis=0)
+    return {"x_mm": float(x), "y_mm": float(y)}
+
+
+def run_trial(console, **body) -> dict:
+    body = {"target": inside(console), "controller": "ssm", **body}
+    r = console.post(f"{API}/jobs", json=body)
+    assert r.status_code == 202, r.text
+    job = console.wait_job(r.json()["id"])
+    assert job["state"] == "succeeded", job
+    return job
+
+
+def test_health_reports_the_rig_and_no_job(console_app):
+    body = console_app.client.get(f"{API}/health").json()
+    assert body["connected"] is True
+    assert body["pressures_kpa"] == [0.0, 0.0]
+    assert body["active_job_id"] is None and body["queued_jobs"] == 0
+    assert body["estop_latched"] is False and body["token_required"] is False
+
+
+def test_openapi_docs_and_dashboard_redirect(console_app):
+    client = console_app.client
+    paths = client.get(f"{API}/openapi.json").json()["paths"]
+    assert {f"{API}/jobs", f"{API}/trials/{{trial_id}}", f"{API}/stream"} <= set(paths)
+    assert client.get("/api/docs").status_code == 200
+    r = client.get("/", follow_redirects=False)
+    assert r.status_code == 307 and r.headers["location"] == "/dashboard/"
+
+
+def test_dashboard_is_served_from_the_static_folder(tmp_path):
+    from conftest import running_console
+
+    static = tmp_path / "static"
+    static.mkdir()
+    (static / "index.html").write_text("<h1>trials</h1>")
+    with running_console(tmp_path, static_dir=static) as console:
+        r = console.client.get("/dashboard/")
+        assert r.status_code == 200 and "trials" in r.text
+
+
+def test_collect_train_list_and_show(ready):
+    console, dataset_id, model_id = ready
+    client = console.client
+    datasets = client.get(f"{API}/datasets").json()
+    assert [d["id"] for d in datasets] == [dataset_id]
+    assert datasets[0]["n_samples"] == 60 and datasets[0]["n_trials"] == 2
+    assert datasets[0]["plant_config_hash"] == "f" * 64
+    assert client.get(f"{API}/datasets/{dataset_id}").json()["name"] == datasets[0]["name"]
+    models = client.get(f"{API}/models").json()
+    assert [(m["id"], m["kind"], m["is_active"]) for m in models] == [(model_id, "ssm", True)]
+    detail = client.get(f"{API}/models/{model_id}").json()
+    assert detail["metrics"]["rmse_mm"] == 0.25
+    assert detail["manifest"]["kind"] == "ssm" and len(detail["model_hash"]) == 64
+    assert client.get(f"{API}/models", params={"kind": "nink"}).json() == []
+    controllers = {c["name"]: c for c in client.get(f"{API}/controllers").json()}
+    assert set(controllers) == {"nnkm", "lnkm", "mbkm", "ssm", "pcc"}
+    assert controllers["ssm"]["active_model_id"] == model_id
+    assert controllers["nnkm"]["active_model_id"] is None
+
+
+def test_missing_things_are_404_with_a_reason(console_app):
+    client = console_app.client
+    for url in ("datasets/9", "models/9", "jobs/9", "trials/9", "trials/9/samples.csv"):
+        r = client.get(f"{API}/{url}")
+        assert r.status_code == 404, url
+        assert r.json()["error"] == "NotFoundError" and "9" in r.json()["detail"]
+    r = console_app.post(f"{API}/models/train", json={"dataset_id": 9, "kind": "ssm"})
+    assert r.status_code == 404 and "dataset" in r.json()["detail"]
+
+
+def test_import_csv_and_its_errors(ready, tmp_path):
+    console, dataset_id, _ = ready
+    folder = console.state.registry.get_dataset(dataset_id).path
+    data = (Path(folder) / CSV_NAME).read_bytes()
+    r = console.post(f"{API}/datasets/import", params={"name": "lab-2024"}, content=data,
+                     headers={"Content-Type": "text/csv"})
+    assert r.status_code == 201, r.text
+    assert r.json()["source"] == "imported" and r.json()["n_samples"] == 60
+    again = console.post(f"{API}/datasets/import", params={"name": "lab-2024"}, content=data)
+    assert again.status_code == 409 and "exists" in again.json()["detail"]
+    bad = console.post(f"{API}/datasets/import", params={"name": "bad"},
+                       content=b"trial,p1_cmd_kpa,p2_cmd_kpa,x_mm,y_mm,theta_deg\n0,1,2,x,4,5\n")
+    assert bad.status_code == 422 and "not a number" in bad.json()["detail"]
+    empty = console.post(f"{API}/datasets/import", params={"name": "empty"}, content=b"")
+    assert empty.status_code == 422 and "empty" in empty.json()["detail"]
+
+
+def test_activate_and_delete_models(ready):
+    console, dataset_id, first = ready
+    second = console.train(dataset_id, activate=False)
+    client = console.client
+    assert client.get(f"{API}/models/{second}").json()["is_active"] is False
+    r = console.post(f"{API}/models/{second}/activate")
+    assert r.status_code == 200 and r.json()["is_active"] is True
+    assert client.get(f"{API}/models/{first}").json()["is_active"] is False
+    folder = Path(console.state.registry.get_model(first).path)
+    assert client.delete(f"{API}/models/{first}").status_code == 204
+    assert not folder.exists()
+    assert client.get(f"{API}/models/{first}").status_code == 404
+    assert client.delete(f"{API}/models/{first}").status_code == 404
+
+
+def test_a_trial_end_to_end_is_stored_with_its_samples(ready):
+    console, _, model_id = ready
+    job = run_trial(console, imaging_budget=1)
+    trial_id = job["result"]["trial_id"]
+    trial = console.client.get(f"{API}/trials/{trial_id}").json()
+    assert trial["status"] == "succeeded" and trial["model_id"] == model_id
+    assert trial["job_id"] == job["id"] and trial["steps"] == 4
+    assert len(trial["samples"]) == 4 + 2  # initial image, 4 steps, final image
+    assert [s["seq"] for s in trial["samples"]] == list(range(6))
+    assert trial["samples"][1]["predicted_pose"] is not None
+    assert trial["samples"][-1]["measured_pose"] == trial["final_pose"]
+    final = trial["final_pose"]
+    expected = math.hypot(final["x_mm"] - trial["target"]["x_mm"],
+                          final["y_mm"] - trial["target"]["y_mm"])
+    assert trial["position_error_mm"] == pytest.approx(expected)
+    assert trial["images_used"] == 2 and trial["provenance"]["rig"]["backend"] == "fake"
+    rows = list(csv.DictReader(io.StringIO(
+        console.client.get(f"{API}/trials/{trial_id}/samples.csv").text)))
+    assert len(rows) == 6 and float(rows[2]["p2_cmd_kpa"]) == trial["samples"][2][
+        "commanded_kpa"][1]
+    assert console.state.last_trial_result().trial_id == trial_id
+
+
+def test_trial_filters_paging_and_export(ready):
+    console, _, model_id = ready
+    for _ in range(3):
+        run_trial(console)
+    client = console.client
+    page = client.get(f"{API}/trials", params={"limit": 2, "offset": 1}).json()
+    assert page["total"] == 3 and len(page["items"]) == 2
+    assert page["items"][0]["id"] > page["items"][1]["id"]  # newest first
+    for params, total in (({"controller": "ssm"}, 3), ({"controller": "pcc"}, 0),
+                          ({"status": "succeeded"}, 3), ({"status": "failed"}, 0),
+                          ({"model_id": model_id}, 3), ({"experiment": "exp1"}, 0)):
+        assert client.get(f"{API}/trials", params=params).json()["total"] == total, params
+    later = (datetime.now(UTC) + timedelta(hours=1)).isoformat()
+    assert client.get(f"{API}/trials", params={"since": later}).json()["total"] == 0
+    assert client.get(f"{API}/trials", params={"until": later}).json()["total"] == 3
+    exported = list(csv.DictReader(io.StringIO(
+        client.get(f"{API}/trials/export.csv", params={"controller": "ssm"}).text)))
+    assert len(exported) == 3 and {r["status"] for r in exported} == {"succeeded"}
+    assert client.get(f"{API}/trials", params={"limit": 0}).status_code == 422
+
+
+@pytest.mark.parametrize("body, reason", [
+    ({"target": {"x_mm": "nan", "y_mm": 0.0}}, "target.x_mm"),
+    ({"controller": "magic"}, "controller"),
+    ({"imaging_budget": -1}, "imaging_budget"),
+    ({"surprise": 1}, "surprise"),
+])
+def test_bad_job_requests_are_422_with_the_field(ready, body, reason):
+    console, _, _ = ready
+    r = console.post(f"{API}/jobs", json={"target": inside(console), "controller": "ssm",
+                                          **body})
+    assert r.status_code == 422 and reason in r.json()["detail"], r.text
+
+
+def test_nan_in_raw_json_is_refused(ready):
+    console, _, _ = ready
+    r = console.post(f"{API}/jobs", content=b'{"target": {"x_mm": NaN, "y_mm": 0}, '
+                     b'"controller": "ssm"}', headers={"Content-Type": "application/json"})
+    assert r.status_code == 422 and "x_mm" in r.json()["detail"]
+
+
+def test_unreachable_target_is_422_with_the_nearest_point(ready):
+    console, _, _ = ready
+    r = console.post(f"{API}/jobs", json={"target": {"x_mm": 58.0, "y_mm": 200.0},
+                                          "controller": "ssm"})
+    assert r.status_code == 422
+    body = r.json()
+    assert body["error"] == "UnreachableTargetError" and "outside" in body["detail"]
+    assert len(body["nearest"]) == 2 and body["nearest"][1] < 200.0
+    assert console.client.get(f"{API}/jobs").json()["total"] == 2  # collect + train only
+
+
+def test_stage_offset_moves_the_workspace(ready):
+    console, _, _ = ready
+    target = inside(console)
+    shifted = {"x_mm": target["x_mm"] + 20.0, "y_mm": target["y_mm"]}
+    r = console.post(f"{API}/jobs", json={"target": shifted, "controller": "ssm"})
+    assert r.status_code == 422
+    run_trial(console, target=shifted, stage_offset_mm=20.0)
+
+
+def test_unknown_model_and_wrong_kind(ready):
+    console, _, model_id = ready
+    r = console.post(f"{API}/jobs", json={"target": inside(console), "controller": "ssm",
+                                          "model_id": 999})
+    assert r.status_code == 404 and "999" in r.json()["detail"]
+    r = console.post(f"{API}/jobs", json={"target": inside(console), "controller": "nnkm",
+                                          "model_id": model_id})
+    assert r.status_code == 422 and "nink" in r.json()["detail"]
+    r = console.post(f"{API}/jobs", json={"target": inside(console), "controller": "pcc"})
+    assert r.status_code == 404 and "no active pcc model" in r.json()["detail"]
+
+
+def test_a_failure_inside_the_controller_fails_the_job_with_its_reason(ready):
+    console, _, _ = ready
+    target = {**inside(console), "theta_deg": 85.0}  # the fake runner cannot turn that far
+    r = console.post(f"{API}/jobs", json={"target": target, "controller": "ssm"})
+    job = console.wait_job(r.json()["id"])
+    assert job["state"] == "failed" and "UnreachableTargetError" in job["error"]
+    trial = console.client.get(f"{API}/trials").json()["items"][0]
+    assert trial["status"] == "failed" and "heading" in trial["error"]
+
+
+def test_summary_tables_match_the_shared_aggregates(ready):
+    console, _, _ = ready
+    errors = [run_trial(console)["result"]["position_error_mm"] for _ in range(2)]
+    rows = console.client.get(f"{API}/summary/table1", params={"experiment": ""}).json()
+    expected = table1_row("ssm", errors)
+    assert rows == [{**expected.__dict__}]
+    assert console.client.get(f"{API}/summary/table1").json() == []  # no exp1 trials
+    t2 = console.client.get(f"{API}/summary/table2", params={"experiment": ""}).json()
+    assert t2[0]["orientation_avg_deg"] is None and t2[0]["mean_time_s"] == 2.0
+
+
+def test_experiments_are_503_without_a_runner(ready):
+    console, _, _ = ready
+    r = console.post(f"{API}/experiments", json={"experiment": "exp1"})
+    assert r.status_code == 503 and "controllers.experiments" in r.json()["detail"]
+    bad = console.post(f"{API}/experiments", json={"experiment": "exp3"})
+    assert bad.status_code == 422
+
+
+def test_an_experiment_runs_as_one_job_of_labelled_trials(tmp_path):
+    from conftest import running_console
+
+    calls = []
+
+    def fake_experiment(name, *, session, run_trial, controllers, seed, cancel):
+        calls.append((name, tuple(controllers), seed))
+        for controller in controllers:
+            run_trial(controller, target["x_mm"], target["y_mm"])
+        return {"table": "I", "n": len(controllers)}
+
+    with running_console(tmp_path, run_experiment=fake_experiment) as console:
+        console.train(console.collect())
+        target = inside(console)
+        r = console.post(f"{API}/experiments",
+                         json={"experiment": "exp1", "controllers": ["ssm"], "seed": 3})
+        assert r.status_code == 202
+        job = console.wait_job(r.json()["id"])
+        assert job["state"] == "succeeded", job
+        assert calls == [("exp1", ("ssm",), 3)]
+        assert job["result"]["report"] == {"table": "I", "n": 1}
+        trials = console.client.get(f"{API}/trials", params={"experiment": "exp1"}).json()
+        assert trials["total"] == 1 and trials["items"][0]["id"] == job["result"]["trial_ids"][0]
+        table = console.client.get(f"{API}/summary/table1").json()
+        assert [row["controller"] for row in table] == ["ssm"]
+
+
+def test_stream_sends_state_and_job_events(ready):
+    console, _, _ = ready
+    with console.client.stream("GET", f"{API}/stream", params={"max_events": 2}) as r:
+        assert r.headers["content-type"].startswith("text/event-stream")
+        text = r.read().decode()
+    assert text.count("event: state") == 2 and '"connected": true' in text
+    assert console.client.get(f"{API}/stream", params={"max_events": 0}).status_code == 422
+
+
+def test_restart_keeps_the_store_and_fails_jobs_left_open(tmp_path):
+    from conftest import running_console
+
+    with running_console(tmp_path) as console:
+        dataset_id = console.collect()
+        with console.state.db.session() as s:
+            from server.db import jobs as job_store
+
+            orphan = job_store.create_job(s, "trial", {"model_id": None}, "ghost").id
+    with running_console(tmp_path) as console:
+        assert [d["id"] for d in console.client.get(f"{API}/datasets").json()] == [dataset_id]
+        job = console.client.get(f"{API}/jobs/{orphan}").json()
+        assert job["state"] == "failed" and "stopped" in job["error"]
