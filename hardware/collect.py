@@ -55,7 +55,7 @@ class CollectionProtocol(BaseModel):
         return sum(self.trial_sizes)
 
 
-class CollectionInterrupted(MarkerNotFoundError):
+class CollectionInterruptedError(MarkerNotFoundError):
     """Tracking failed mid-collection; ``partial`` holds every sample recorded before."""
 
     def __init__(self, message: str, partial: Dataset | None) -> None:
@@ -86,7 +86,7 @@ def collect_dataset(
                 pose = _measure(session, protocol.frame_retries)
             except MarkerNotFoundError as e:
                 partial = _build(rows, protocol, seed, session) if rows else None
-                raise CollectionInterrupted(
+                raise CollectionInterruptedError(
                     f"trial {trial} step {step}: {e}; {len(rows)} samples kept", partial
                 ) from e
             measured = session.read_pressures_kpa()

@@ -28,6 +28,8 @@ from hardware.errors import (
     EStopLatchedError,
     ProtocolError,
     SafetyLimitError,
+    StageBusyError,
+    StageNotHomedError,
 )
 from hardware.limits import SafetyLimits
 from hardware.protocol import (
@@ -51,7 +53,6 @@ from hardware.protocol import (
     next_seq,
     parse_values,
 )
-from hardware.stage import StageBusyError, StageNotHomedError
 from hardware.transport import SerialTransport, Transport
 
 log = logging.getLogger(__name__)

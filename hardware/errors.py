@@ -28,6 +28,14 @@ class DeviceError(ConsoleError, RuntimeError):
     """The device answered with an error reply or is in a state that forbids the command."""
 
 
+class StageNotHomedError(DeviceError):
+    """An absolute stage move was asked for before the stage homed."""
+
+
+class StageBusyError(DeviceError):
+    """The stage is homing and cannot take another motion command."""
+
+
 class DeviceTimeoutError(ConsoleError, TimeoutError):
     """The device did not answer before the deadline (after the configured retries)."""
 

@@ -31,6 +31,8 @@ from hardware.errors import (
     EStopLatchedError,
     ProtocolError,
     SafetyLimitError,
+    StageBusyError,
+    StageNotHomedError,
 )
 from hardware.limits import SafetyLimits
 from hardware.protocol import (
@@ -57,7 +59,7 @@ from hardware.protocol import (
     parse_int,
     parse_values,
 )
-from hardware.stage import LinearStage, StageBusyError, StageNotHomedError
+from hardware.stage import LinearStage
 from hardware.version import software_version
 
 log = logging.getLogger(__name__)

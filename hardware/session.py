@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hardware.camera import CameraCalibration, FrameSource, MarkerTracker, OpenCVFrameSource
 from hardware.driver import RigDriver
-from hardware.errors import ConfigError, RigBusyError
+from hardware.errors import ConfigError, ConsoleError, RigBusyError
 from hardware.limits import SafetyLimits
 from hardware.pose import Pose
 from hardware.version import software_version
@@ -246,10 +246,18 @@ class RigSession:
 
     # ----------------------------------------------------------------- lifetime
     def close(self) -> None:
-        """Vent, then release the port and camera. Safe to call twice."""
+        """Command zero pressure, then release the port and camera. Safe to call twice.
+
+        Zero targets rather than VENT, because the e-stop latch is firmware state that would
+        outlive the session on the real rig and block the next one until someone resets it.
+        """
         if self._closed:
             return
         with self._lock:
+            try:
+                self._driver.set_pressures_kpa(np.zeros(self.n_inputs))
+            except ConsoleError as e:  # latched, or the port is already gone: log, still close
+                log.warning("could not zero the pressures on close: %s", e)
             try:
                 self._driver.close()
             finally:

@@ -18,19 +18,11 @@ from enum import Enum
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hardware.errors import DeviceError, SafetyLimitError
+from hardware.errors import SafetyLimitError, StageBusyError, StageNotHomedError
 
 log = logging.getLogger(__name__)
 
 HOME_SWITCH_MM = 0.0
-
-
-class StageNotHomedError(DeviceError):
-    """An absolute move was asked for before the stage homed."""
-
-
-class StageBusyError(DeviceError):
-    """The stage is homing and cannot take another motion command."""
 
 
 class StageConfig(BaseModel):

@@ -229,6 +229,7 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
 
     bus = EventBus()
     worker = Worker(db, session, registry, bus, toolkit, control_steps=settings.trial_steps,
+                    control_period_s=settings.control_period_s,
                     max_queued=settings.max_queued_jobs, idle_refresh_s=settings.stream_interval_s)
     state = ConsoleState(settings, db, session, registry, worker, bus)
 

@@ -20,6 +20,7 @@ from hardware.session import RigSession
 from server.db.tables import DatasetRow
 from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry, to_json
 from server.settings import Settings
+from server.worker import training_fraction
 
 log = logging.getLogger(__name__)
 
@@ -90,9 +91,8 @@ def _default_model(kind: str, dataset_row: DatasetRow, preset: str, registry: Mo
     dataset = Dataset.load(dataset_row.path)
     step = f"train {kind}"
 
-    def on_progress(*args: Any) -> None:
-        done, total = (args[0], args[1]) if len(args) > 1 else (args[0], 1.0)
-        report(step, int(100 * float(done) / float(total or 1)), 100)
+    def on_progress(update: Any) -> None:
+        report(step, int(100 * training_fraction(update)), 100)
 
     model, train_report = toolkit.train_model(kind, dataset, preset=preset, seed=BOOTSTRAP_SEED,
                                               state_columns=None, progress=on_progress)

@@ -59,8 +59,11 @@ def directory_hash(folder: Path) -> str:
 
 
 def to_json(value: Any) -> Any:
-    """Training reports and manifests as JSON-ready data (dataclasses, pydantic, numpy)."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+    """Training reports and manifests as JSON-ready data (to_dict, dataclasses, pydantic,
+    numpy)."""
+    if callable(getattr(value, "to_dict", None)):
+        value = value.to_dict()
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
         value = dataclasses.asdict(value)
     elif hasattr(value, "model_dump"):
         value = value.model_dump(mode="json")
@@ -74,6 +77,8 @@ def _json_default(value: Any) -> Any:
         return value.item()
     if isinstance(value, Path):
         return str(value)
+    if hasattr(value, "model_dump"):
+        return value.model_dump(mode="json")
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 

@@ -138,14 +138,15 @@ class Worker:
     """The single consumer of the job queue; the only thread that commands the rig."""
 
     def __init__(self, db: Database, session: RigSession, registry: ModelRegistry,
-                 bus: EventBus, toolkit: Toolkit, *, control_steps: int, max_queued: int,
-                 idle_refresh_s: float) -> None:
+                 bus: EventBus, toolkit: Toolkit, *, control_steps: int,
+                 control_period_s: float, max_queued: int, idle_refresh_s: float) -> None:
         self.db = db
         self.session = session
         self.registry = registry
         self.bus = bus
         self.toolkit = toolkit
         self.control_steps = control_steps
+        self.control_period_s = control_period_s
         self.max_queued = max_queued
         self.idle_refresh_s = idle_refresh_s
         self.snapshot = SnapshotHolder(session.n_inputs)
@@ -362,9 +363,16 @@ def _floats(values: Any) -> list[float] | None:
 
 
 def _predicted_fields(predicted: Any) -> dict[str, float | None]:
-    values = _floats(predicted) or []
+    """(x, y[, theta]) with None where the model does not predict a component."""
+    values = [] if predicted is None else list(predicted)
     names = ("predicted_x_mm", "predicted_y_mm", "predicted_theta_deg")
-    return {n: (values[i] if i < len(values) else None) for i, n in enumerate(names)}
+    return {n: (None if i >= len(values) or values[i] is None else float(values[i]))
+            for i, n in enumerate(names)}
+
+
+def training_fraction(update: Any) -> float:
+    """Progress of a training run from its per-epoch TrainProgress (epoch, max_epochs)."""
+    return min(max(float(update.epoch) / max(float(update.max_epochs), 1.0), 0.0), 1.0)
 
 
 def run_trial_job(ctx: JobContext) -> dict[str, Any]:
@@ -373,7 +381,8 @@ def run_trial_job(ctx: JobContext) -> dict[str, Any]:
     kit = ctx.toolkit
     model_row = ctx.registry.resolve(p["controller"], p.get("model_id"))
     model = ctx.registry.load(model_row)
-    controller = kit.build_controller(p["controller"], model, ctx.rig.limits)
+    controller = kit.build_controller(p["controller"], model, ctx.rig.limits,
+                                      control_period_s=ctx.worker.control_period_s)
     t = p["target"]
     target = kit.make_target(t["x_mm"], t["y_mm"], t.get("theta_deg"))
     steps = int(p.get("steps") or ctx.worker.control_steps)
@@ -433,7 +442,7 @@ def run_trial_job(ctx: JobContext) -> dict[str, Any]:
                                                     else None))
         ctx.worker.bus.publish("trial", trial_id=trial_id, job_id=ctx.job_id, status=status)
         raise
-    images = sum(1 for s in result.samples if s.measured is not None)
+    images = int(result.images_used)
     clipped = getattr(result.plan, "clipped_steps", None)
     with ctx.db.session() as s:
         trial_store.finish_trial(
@@ -474,10 +483,9 @@ def run_train_job(ctx: JobContext) -> dict[str, Any]:
     dataset = ctx.registry.load_dataset(p["dataset_id"])
     state_columns = ("x_mm", "y_mm") if p.get("position_only") else None
 
-    def progress(*args: Any) -> None:
-        fraction = float(args[0]) / float(args[1]) if len(args) > 1 and args[1] else \
-            float(args[0])
-        ctx.progress(0.99 * fraction, "training")
+    def progress(update: Any) -> None:
+        ctx.progress(0.99 * training_fraction(update),
+                     f"training {getattr(update, 'phase', '')} epoch {update.epoch}")
 
     model, report = kit.train_model(p["kind"], dataset, preset=p["preset"], seed=p["seed"],
                                     state_columns=state_columns, progress=progress)

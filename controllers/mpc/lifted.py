@@ -139,6 +139,7 @@ class LiftedMPC:
             S=s.increment_weight * np.diag(1.0 / u_half**2) / m,
             terminal=s.terminal_weight,
         )
+        self.weights = weights
         self.qp: CondensedQP = condense(
             np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float), weights,
             s.horizon, rate_rows=self.max_step is not None)

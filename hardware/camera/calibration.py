@@ -44,9 +44,9 @@ class BoardSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    inner_corners: tuple[int, int] = (8, 11)
+    inner_corners: tuple[int, int] = (11, 8)
     square_mm: float = Field(10.0, gt=0.0)
-    origin_mm: tuple[float, float] = (15.0, -50.0)
+    origin_mm: tuple[float, float] = (5.0, -35.0)
 
     @model_validator(mode="after")
     def _asymmetric(self) -> BoardSpec:

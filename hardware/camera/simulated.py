@@ -51,10 +51,10 @@ class SimCameraConfig(BaseModel):
 
     The camera hangs ``camera_position_mm[2]`` above the table over (x, y) and looks down;
     ``camera_tilt_deg`` rotates it about world x, y, z (roll, pitch, yaw) so the view is
-    slightly non-fronto-parallel. Distortion is OpenCV's (k1, k2, p1, p2). The default yaw of
-    about -90 degrees lays the image's long side along world y, the workspace's wide
-    direction: the view spans about x -11..121 mm and y -83..83 mm, which holds the base over
-    the whole stage travel (-5..40 mm) and every tip pose of two 30 mm bends of +-90 degrees.
+    slightly non-fronto-parallel. Distortion is OpenCV's (k1, k2, p1, p2). The default view
+    spans about x -28..156 mm and y -67..71 mm: the base over the whole stage travel
+    (-5..40 mm), the plant's tip out to x ~125 mm at full stage, and every tip of two 30 mm
+    bends of +-90 degrees (|y| < 60 mm).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -64,8 +64,8 @@ class SimCameraConfig(BaseModel):
     focal_px: tuple[float, float] = (620.0, 617.0)
     principal_point_px: tuple[float, float] = (323.5, 236.5)
     dist_coeffs: tuple[float, float, float, float] = (-0.08, 0.02, 0.0008, -0.0005)
-    camera_position_mm: tuple[float, float, float] = (48.0, 0.0, 170.0)
-    camera_tilt_deg: tuple[float, float, float] = (2.5, -1.5, -89.0)
+    camera_position_mm: tuple[float, float, float] = (60.0, 0.0, 180.0)
+    camera_tilt_deg: tuple[float, float, float] = (1.0, -1.5, 1.0)
     blur_sigma_px: float = Field(0.7, ge=0.0, le=5.0)
     noise_sigma_dn: float = Field(2.0, ge=0.0, le=30.0)
     jpeg_quality: int = Field(90, ge=10, le=100)

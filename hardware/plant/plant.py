@@ -90,8 +90,9 @@ class _Layout:
         )
         self.rigid = np.zeros(self.n_elements, dtype=bool)
         self.rigid[-1] = True
+        # straight sections' EI; the segments' entries are set per solve (the tip is rigid)
         self.ei_n_mm2 = np.full(self.n_elements, config.stiffness.straight_ei_n_mm2)
-        # the tip is rigid; its EI only has to be positive
+        # curvature along a segment relative to its mean: a linear taper, mean exactly 1
         self.taper_profile = tuple(
             1.0 + config.actuation.curvature_taper * (1.0 - 2.0 * (np.arange(n) + 0.5) / n)
             for n in self.segment_counts
@@ -130,6 +131,8 @@ class SimulatedPlant:
         self._load_n_mm = np.array([load * math.cos(direction), load * math.sin(direction)])
         misalign = math.radians(self.fabrication.stage_misalignment_deg)
         self._stage_axis = np.array([math.cos(misalign), math.sin(misalign)])
+        log.debug("simulated plant %s, %d rod elements, %s", config.config_hash()[:12],
+                  self._layout.n_elements, self.fabrication)
 
     # --- commands -------------------------------------------------------------------------
 

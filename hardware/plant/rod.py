@@ -18,7 +18,7 @@ energy:
 
 and its Hessian, derived by hand, is ``H_jk = k_j delta_jk - S_max(j,k)`` with
 ``S_j = -sum_{i>=j} w_i (r_i - p_j) . g_hat``. Everything is a suffix sum, so one Newton
-iteration is a few vectorised numpy calls and one dense (N x N) solve.
+iteration is a few vectorised numpy calls and one dense (N x N) LAPACK solve.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class RodSolveError(ConsoleError, RuntimeError):
 
 @dataclass(frozen=True)
 class RodProblem:
-    """One steady-state problem, in the rod's base frame (base at the origin).
+    """One steady-state problem; base at the origin, axes parallel to the world frame.
 
     Shapes are (N,) over elements. ``load_n_mm`` is the in-plane load per mm of length
     (N/mm, world-frame vector of shape (2,)), ``base_angle_rad`` the clamp heading.
@@ -66,21 +66,20 @@ class RodSolution:
 
 
 class PlanarRodSolver:
-    """Newton solver for :class:`RodProblem`, warm-started from its previous solution.
+    """Newton solver for :class:`RodProblem`, started from the unloaded rest shape.
 
-    Newton stops once a step is below ``step_tolerance_rad``; convergence is quadratic, so
-    the joint angles are then exact to about its square (well below a micron at the tip).
+    The rest shape is the exact solution without gravity, and gravity only sags the rod, so
+    Newton needs 3 iterations from it at the default tilt: as few as from the previous
+    solution after a typical pressure change. Starting there also makes every solution a
+    pure function of its problem, so a trajectory is bit-identical however often its shapes
+    are asked for. Newton stops once a step is below ``step_tolerance_rad``; convergence is
+    quadratic, so the joint angles are then exact to about its square.
     """
 
     def __init__(self, step_tolerance_rad: float = 1e-7, max_iterations: int = 30) -> None:
         self.step_tolerance_rad = step_tolerance_rad
         self.max_iterations = max_iterations
-        self._phi: np.ndarray | None = None
         self._max_index: np.ndarray | None = None
-
-    def reset(self) -> None:
-        """Forget the warm start (the next solve starts from the rest shape)."""
-        self._phi = None
 
     def solve(self, problem: RodProblem) -> RodSolution:
         """Equilibrium shape of ``problem``; raises :class:`RodSolveError` if Newton stalls."""
@@ -96,14 +95,13 @@ class PlanarRodSolver:
         k = 1.0 / compliance
         load = float(np.hypot(*problem.load_n_mm))
         if load == 0.0:
-            self._phi = phi_rest
             return RodSolution(*_shape(phi_rest, h, problem.base_angle_rad), 0)
         if self._max_index is None or self._max_index.shape[0] != n:
             idx = np.arange(n)
             self._max_index = np.maximum.outer(idx, idx)
         energy = _Energy(h, k, phi_rest, load * h, problem.load_n_mm / load,
                          problem.base_angle_rad, self._max_index)
-        phi = phi_rest.copy() if self._phi is None or self._phi.size != n else self._phi.copy()
+        phi = phi_rest.copy()
         largest = np.inf
         for iteration in range(1, self.max_iterations + 1):
             grad, hess = energy.gradient_hessian(phi)
@@ -115,7 +113,6 @@ class PlanarRodSolver:
                 step *= 0.5 / largest
             phi -= step
             if largest < self.step_tolerance_rad:
-                self._phi = phi
                 return RodSolution(*_shape(phi, h, problem.base_angle_rad), iteration)
         raise RodSolveError(
             f"rod equilibrium did not converge in {self.max_iterations} Newton iterations "
@@ -158,7 +155,8 @@ class _Energy:
         return grad, hess
 
 
-def _shape(phi: np.ndarray, h: np.ndarray, base_angle_rad: float):
+def _shape(phi: np.ndarray, h: np.ndarray,
+           base_angle_rad: float) -> tuple[np.ndarray, np.ndarray]:
     """Node positions (N+1, 2) and element headings (N,) from the joint rotations."""
     heading = base_angle_rad + np.cumsum(phi)
     nodes = np.zeros((h.size + 1, 2))

@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from hardware.collect import CollectionInterrupted, CollectionProtocol, collect_dataset
+from hardware.collect import CollectionInterruptedError, CollectionProtocol, collect_dataset
 from hardware.session import RigConfig, open_session
 
 DEFAULT_OUT = Path("data/datasets/default")
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             dataset = collect_dataset(session, protocol, seed=args.seed, progress=progress)
-        except CollectionInterrupted as e:
+        except CollectionInterruptedError as e:
             if e.partial is not None:
                 kept = e.partial.save(args.out.with_name(args.out.name + ".partial"))
                 print(f"kept the {e.partial.n_samples} samples recorded so far in {kept}")

@@ -44,7 +44,7 @@ class SceneConfig:
     port: int = 8080
     refresh_interval_s: float = 0.1
     choices_interval_s: float = 2.0
-    max_stage_offset_mm: float = 40.0
+    stage_max_mm: float = 40.0  # SafetyLimits.stage_max_mm: bounds the suggested offset
     geometry: CatheterGeometry = field(default_factory=CatheterGeometry)
 
 
@@ -68,7 +68,7 @@ class SceneConsole:
         self.layers = SceneLayers(self.server, phantom, config.geometry)
         self.panel = ControlPanel(
             self.server, backend, Picker(phantom), self._on_target,
-            config.max_stage_offset_mm,
+            config.stage_max_mm,
         )
         self.refresh()
         self.panel.refresh_choices()

@@ -107,12 +107,13 @@ class ControlPanel:
         backend: SceneBackend,
         picker: Picker,
         on_target: Callable[[TargetPose | None], None],
-        max_stage_offset_mm: float,
+        stage_max_mm: float,
     ) -> None:
         self._backend = backend
         self._picker = picker
         self._on_target = on_target
-        self._max_offset = max_stage_offset_mm
+        self._stage_max_mm = stage_max_mm
+        self._stage_mm = 0.0
         self._lock = threading.Lock()
         self._target: TargetPose | None = None
         self._workspace: np.ndarray | None = None
@@ -126,7 +127,7 @@ class ControlPanel:
             self.target_md = gui.add_markdown("Click the table or the phantom to set a target.")
             self.auto_offset = gui.add_checkbox("Auto stage offset", True)
             self.stage_offset = gui.add_number(
-                "Stage offset (mm)", 0.0, min=0.0, max=max_stage_offset_mm, step=0.5
+                "Stage offset (mm)", 0.0, min=-stage_max_mm, max=stage_max_mm, step=0.5
             )
         with gui.add_folder("Job"):
             self.controller = gui.add_dropdown("Controller", [NO_CONTROLLER])
@@ -167,9 +168,12 @@ class ControlPanel:
         with self._lock:
             self._target = pick.target
             workspace = self._workspace
+            stage_mm = self._stage_mm
         text = f"**Target** ({pick.source}): {_fmt_target(pick.target)}"
         if self.auto_offset.value:
-            dx = stage_offset_for(pick.target, workspace, self._max_offset)
+            # The offset is relative to where the stage is now (as the job API takes it).
+            reach = None if workspace is None else workspace + np.array([stage_mm, 0.0])
+            dx = stage_offset_for(pick.target, reach, self._stage_max_mm - stage_mm)
             if dx is not None:
                 self.stage_offset.value = dx
             elif workspace is not None:
@@ -235,7 +239,9 @@ class ControlPanel:
     def refresh(self, state: SceneState, last: TrialOutcome | None) -> None:
         """Called by the refresh loop with the latest snapshot."""
         with self._lock:
-            self._workspace = state.workspace_boundary_mm
+            self._workspace = (None if state.workspace_boundary_mm is None
+                               else np.asarray(state.workspace_boundary_mm, dtype=float)[:, :2])
+            self._stage_mm = state.stage_mm
             if state.active_job is not None:
                 self._active_job = state.active_job.job_id
             target = self._target

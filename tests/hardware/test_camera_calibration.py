@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from hardware.camera import BoardSpec, CalibrationError, CameraCalibration, calibrate_from_board
+from hardware.camera.calibration import _board_order
 from hardware.camera.simulated import SimCameraConfig, SimulatedCamera
 from hardware.errors import ConfigError
 
@@ -123,8 +124,6 @@ def test_board_spec_refuses_a_symmetric_board():
 @pytest.mark.parametrize("reorder", [np.s_[::-1], np.s_[:, ::-1], np.s_[::-1, ::-1]])
 def test_corner_order_does_not_depend_on_the_detector(camera, reorder):
     """However the detector orders the corners, they come back in the board's own order."""
-    from hardware.camera.calibration import _board_order
-
     gray = cv2.cvtColor(camera.calibration_board_frame(), cv2.COLOR_BGR2GRAY)
     cols, rows = BoardSpec().inner_corners
     found, corners = cv2.findChessboardCorners(gray, (cols, rows))

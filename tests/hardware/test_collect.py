@@ -29,7 +29,7 @@ def dataset() -> Dataset:
 
 def test_shape_and_columns(dataset: Dataset) -> None:
     assert dataset.n_samples == 11
-    assert dataset.trial_ids().tolist() == [0, 1]
+    assert list(dataset.trial_ids()) == [0, 1]
     assert dataset.input_columns == ("p1_cmd_kpa", "p2_cmd_kpa")
     assert dataset.state_columns == ("x_mm", "y_mm", "theta_deg")
     assert np.all(np.isfinite(dataset.table))

@@ -13,6 +13,8 @@ from hardware.errors import (
     EStopLatchedError,
     ProtocolError,
     SafetyLimitError,
+    StageBusyError,
+    StageNotHomedError,
 )
 from hardware.limits import SafetyLimits
 from hardware.protocol import (
@@ -25,7 +27,6 @@ from hardware.protocol import (
     decode_frame,
     encode_frame,
 )
-from hardware.stage import StageBusyError, StageNotHomedError
 from hardware.transport import PORT_LOST, ReplayTransport
 
 HANDSHAKE = ("VERSION", "OK test-fw-1.2 1 2")

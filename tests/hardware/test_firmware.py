@@ -13,7 +13,14 @@ import pytest
 import serial
 
 from hardware.driver import RigDriver
-from hardware.errors import ConfigError, DeviceConnectionError, EStopLatchedError, SafetyLimitError
+from hardware.errors import (
+    ConfigError,
+    DeviceConnectionError,
+    EStopLatchedError,
+    SafetyLimitError,
+    StageBusyError,
+    StageNotHomedError,
+)
 from hardware.firmware import FirmwareEmulator, LineReader
 from hardware.limits import SafetyLimits
 from hardware.protocol import (
@@ -27,7 +34,7 @@ from hardware.protocol import (
     StageState,
     encode_frame,
 )
-from hardware.stage import LinearStage, StageBusyError, StageConfig, StageNotHomedError
+from hardware.stage import LinearStage, StageConfig
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 

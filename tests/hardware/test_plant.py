@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
@@ -201,3 +203,13 @@ def test_bad_commands_are_refused(targets) -> None:
         plant.set_pressure_targets_kpa(targets)
     with pytest.raises(PlantInputError, match="time step"):
         plant.step(-1.0)
+
+
+def test_documented_example_simulates_a_different_catheter() -> None:
+    root = Path(__file__).resolve().parents[2]
+    example = SimulatedPlant(load_plant_config(root / "docs" / "examples" / "plant-config.json"), 0)
+    default = SimulatedPlant(load_plant_config(None), 0)
+    straight = example.tip_pose()
+    assert straight.x_mm == pytest.approx(8.0 + 32.0 + 12.0 + 28.0 + 8.0, abs=0.3)
+    bent = [settle(plant, [60.0, 30.0]).as_array() for plant in (example, default)]
+    assert np.linalg.norm(bent[0][:2] - bent[1][:2]) > 1.0

@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from hardware.plant.rod import PlanarRodSolver, RodProblem, _Energy
+from hardware.plant.rod import PlanarRodSolver, RodProblem, RodSolveError, _Energy
 
 # (length mm, EI N mm^2, rest curvature 1/mm, rigid): base, bend 1, link, bend 2, tip
 SECTIONS = [(5.0, 25.0, 0.0, False), (30.0, 15.0, 0.02, False), (10.0, 25.0, 0.0, False),
@@ -91,16 +91,16 @@ def test_analytic_hessian_matches_finite_differences() -> None:
     assert np.abs(hess - np.diag(np.diag(hess))).max() > 1e-3 * np.abs(hess).max()
 
 
-def test_warm_start_converges_in_few_iterations() -> None:
+def test_converges_in_few_iterations_and_ignores_solve_history() -> None:
     solver = PlanarRodSolver()
-    cold = solver.solve(chain(2.5))
-    nearby = chain(2.5)
-    nearby = RodProblem(nearby.length_mm, nearby.ei_n_mm2, nearby.rest_curvature_per_mm * 1.02,
-                        nearby.rigid, nearby.load_n_mm, nearby.base_angle_rad)
-    warm = solver.solve(nearby)
-    assert warm.iterations <= 4
-    assert cold.iterations <= 8
-    assert not np.allclose(cold.nodes_mm, warm.nodes_mm)
+    base = chain(2.5)
+    alone = PlanarRodSolver().solve(base)
+    other = RodProblem(base.length_mm, base.ei_n_mm2, base.rest_curvature_per_mm * 1.5,
+                       base.rigid, 3 * base.load_n_mm, base.base_angle_rad)
+    solver.solve(other)
+    after_other = solver.solve(base)
+    assert alone.iterations <= 4
+    assert np.array_equal(alone.nodes_mm, after_other.nodes_mm)  # bit-identical
 
 
 @pytest.mark.parametrize("curvature", [0.0, 0.03])
@@ -118,3 +118,12 @@ def test_unloaded_constant_curvature_nodes_lie_on_the_arc(curvature: float) -> N
         radius = np.linalg.norm(nodes - [0.0, chord_radius], axis=1)
         np.testing.assert_allclose(radius, chord_radius, rtol=1e-12)
         assert abs(chord_radius - 1.0 / curvature) < 1e-4 / curvature
+
+
+def test_failures_are_rod_solve_errors() -> None:
+    rigid = RodProblem(np.array([5.0, 8.0]), np.array([10.0, 10.0]), np.zeros(2),
+                       np.array([True, True]), LOAD_N_MM)
+    with pytest.raises(RodSolveError, match="flexible element"):
+        PlanarRodSolver().solve(rigid)
+    with pytest.raises(RodSolveError, match="did not converge in 1 Newton"):
+        PlanarRodSolver(max_iterations=1).solve(chain(2.5, load=50 * LOAD_N_MM))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from hardware.errors import SafetyLimitError
-from hardware.stage import LinearStage, StageBusyError, StageConfig, StageNotHomedError
+from hardware.errors import SafetyLimitError, StageBusyError, StageNotHomedError
+from hardware.stage import LinearStage, StageConfig
 
 
 def run(stage: LinearStage, duration_s: float, dt_s: float = 0.01) -> None:

@@ -152,11 +152,18 @@ class FakeTarget:
 class FakeSample:
     time_s: float
     phase: str
-    p_cmd_kpa: np.ndarray
+    p_cmd_kpa: np.ndarray | None
     p_meas_kpa: np.ndarray | None
     stage_mm: float
-    predicted: np.ndarray | None
+    predicted: tuple[float, float, float | None] | None
     measured: Pose | None
+
+
+@dataclass(frozen=True)
+class FakeProgress:
+    phase: str
+    epoch: int
+    max_epochs: int
 
 
 @dataclass(frozen=True)
@@ -173,6 +180,7 @@ class FakeResult:
     time_to_stable_s: float | None
     samples: list[FakeSample]
     plan: FakePlan
+    images_used: int = 0
 
 
 @dataclass
@@ -180,6 +188,7 @@ class FakeController:
     method: str
     model: FakeModel
     limits: SafetyLimits
+    control_period_s: float = 0.5
 
     def pressures_for(self, target: FakeTarget) -> np.ndarray:
         """Invert the toy plant for y (x follows), clipped to the limits."""
@@ -204,7 +213,7 @@ class FakeToolkit:
         samples = []
         final = controller.pressures_for(target)
         x0 = session.measure_pose()
-        samples.append(FakeSample(session.now_s(), "initial", np.zeros(2),
+        samples.append(FakeSample(session.now_s(), "initial", None,
                                   session.read_pressures_kpa(), session.stage_mm(), None, x0))
         on_sample(samples[-1])
         for k in range(1, steps + 1):
@@ -214,7 +223,8 @@ class FakeToolkit:
             p = final * k / steps
             session.set_pressures_kpa(p)
             session.wait_s(0.5)
-            predicted = np.array([*toy_pose(p, session.stage_mm()).as_array(3)])
+            x, y, _ = toy_pose(p, session.stage_mm()).as_array(3)
+            predicted = (float(x), float(y), None)  # like a position-only model
             samples.append(FakeSample(session.now_s(), "execute", p,
                                       session.read_pressures_kpa(), session.stage_mm(),
                                       predicted, None))
@@ -226,14 +236,15 @@ class FakeToolkit:
         err_deg = None if target.theta_deg is None else abs(pose.theta_deg - target.theta_deg)
         return FakeResult(target, pose, float(np.hypot(pose.x_mm - target.x_mm,
                                                        pose.y_mm - target.y_mm)),
-                          err_deg, 0.5 * steps, samples, FakePlan(clipped_steps=0))
+                          err_deg, 0.5 * steps, samples, FakePlan(clipped_steps=0),
+                          images_used=min(imaging_budget, steps - 1))
 
     def train_model(self, kind, dataset, preset="fast", seed=0, state_columns=None,
                     progress=None):
         self.trained.append((kind, preset))
         for done in range(1, 4):
             if progress is not None:
-                progress(done, 3)
+                progress(FakeProgress("joint", done, 3))
         columns = tuple(state_columns or dataset.state_columns)
         return FakeModel(kind, columns), {"kind": kind, "rmse_mm": np.float64(0.25)}
 

@@ -137,7 +137,7 @@ def test_a_trial_end_to_end_is_stored_with_its_samples(ready):
     expected = math.hypot(final["x_mm"] - trial["target"]["x_mm"],
                           final["y_mm"] - trial["target"]["y_mm"])
     assert trial["position_error_mm"] == pytest.approx(expected)
-    assert trial["images_used"] == 2 and trial["provenance"]["rig"]["backend"] == "fake"
+    assert trial["images_used"] == 1 and trial["provenance"]["rig"]["backend"] == "fake"
     rows = list(csv.DictReader(io.StringIO(
         console.client.get(f"{API}/trials/{trial_id}/samples.csv").text)))
     assert len(rows) == 6 and float(rows[2]["p2_cmd_kpa"]) == trial["samples"][2][

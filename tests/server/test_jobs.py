@@ -48,7 +48,7 @@ def test_a_second_job_queues_behind_the_first(held):
     assert held.client.get(f"{API}/jobs/{second}").json()["state"] == "queued"
     assert held.client.get(f"{API}/jobs", params={"state": "running"}).json()["total"] == 1
     scene_job = held.state.latest_state().active_job
-    assert scene_job.job_id == first and scene_job.predicted_states.shape == (1, 3)
+    assert scene_job.job_id == first and scene_job.predicted_states.shape == (1, 2)
     held.fakes.hold.set()
     a, b = held.wait_job(first), held.wait_job(second)
     assert a["state"] == b["state"] == "succeeded"

@@ -2,10 +2,12 @@
 
 The test speaks viser's wire protocol like the browser does: the subprotocol
 ``viser-v<version>``, a camera message first, then a click ray and a press of Go. Server
-frames are zstd-compressed msgpack; the test reads the panel's markdown from them. The
-backend here is a recording fake with its own worker thread (the real server's backend is
-exercised by the server's end-to-end test), so this checks the scene's side of the contract:
-click -> ray intersection -> target -> job queued with the panel's choices -> the result shown.
+frames are zstd-compressed msgpack; the test reads the panel's markdown from them.
+
+Most tests use a recording fake backend, to check the scene's side of the contract: click ->
+ray intersection -> target -> job queued with the panel's choices -> the result shown. The
+last one runs the server's app (its SceneBackend, queue, worker and database, on the fake
+rig of tests/server/conftest.py) and finds the clicked trial in the trials API.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 import pytest
 import viser
 import zstandard
+from conftest import running_console
 from viser import _messages as vm
 from websockets.sync.client import connect
 
@@ -252,3 +255,41 @@ def test_choosing_a_controller_offers_only_its_kind_of_model(console):
     while scene.panel.model.options != ("pcc-default #3 (active)",):
         assert time.monotonic() < deadline, scene.panel.model.options
         time.sleep(0.05)
+
+
+def test_click_and_go_on_the_real_app_stores_the_trial(tmp_path):
+    """The server's own SceneBackend (its queue, worker and database, on the fake rig):
+    the clicked target becomes a stored trial that the dashboard's API lists."""
+    with running_console(tmp_path, scene_enabled=True, viser_port=0) as app:
+        app.train(app.collect(), kind="ssm")
+        scene = app.state.scene
+        x_mm, y_mm = app.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
+        client = VisClient(scene.port)
+        try:
+            client.send(camera_message(scene))
+            client.wait_for_markdown(uuid(scene.panel.status_md), "Pose:")
+            client.send(vm.GuiUpdateMessage(uuid(scene.panel.controller), {"value": "ssm"}))
+            deadline = time.monotonic() + WAIT_S
+            while not scene.panel.model.value.startswith("ssm"):
+                assert time.monotonic() < deadline, scene.panel.model.options
+                time.sleep(0.02)
+            client.send(vm.ScenePointerMessage(
+                event_type="click", ray_origin=(float(x_mm), float(y_mm), 120.0),
+                ray_direction=(0.0, 0.0, -1.0), screen_pos=((0.5, 0.5),), modifier=None,
+            ))
+            client.wait_for_markdown(uuid(scene.panel.target_md), "(table)")
+            client.send(vm.GuiUpdateMessage(uuid(scene.panel.go), {"value": True}))
+            queued = client.wait_for_markdown(uuid(scene.panel.message_md), "queued")
+            job_id = int(queued.split()[1])
+            assert app.wait_job(job_id)["state"] == "succeeded"
+            shown = client.wait_for_markdown(uuid(scene.panel.trial_md), "succeeded")
+        finally:
+            client.close()
+        page = app.client.get("/api/v1/trials", params={"controller": "ssm"}).json()
+        (trial,) = page["items"]
+        assert trial["job_id"] == job_id and trial["status"] == "succeeded"
+        assert trial["target"]["x_mm"] == pytest.approx(x_mm)
+        assert trial["target"]["y_mm"] == pytest.approx(y_mm)
+        assert f"Trial {trial['id']}" in shown
+        detail = app.client.get(f"/api/v1/trials/{trial['id']}").json()
+        assert len(detail["samples"]) >= 2

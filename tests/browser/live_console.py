@@ -1,0 +1,101 @@
+"""The real console app served over HTTP (uvicorn) with its 3D scene, on the server tests'
+fake rig and toolkit (tests/server/conftest.py), for chromium to drive.
+
+The server's fakes are loaded from their file under their own module name, so that they do
+not collide with this folder's conftest; the browser test and tools/screenshots share this.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import httpx
+import uvicorn
+
+from server.app import create_app
+
+SERVER_FAKES = Path(__file__).resolve().parents[1] / "server" / "conftest.py"
+WAIT_S = 30.0
+
+
+def server_fakes() -> ModuleType:
+    """tests/server/conftest.py as the module `server_test_fakes`."""
+    name = "server_test_fakes"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, SERVER_FAKES)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@dataclass
+class LiveConsole:
+    """A served app: its base URL, an HTTP client on it and the app's console state."""
+
+    base_url: str
+    http: httpx.Client
+    state: Any
+
+    @property
+    def scene_url(self) -> str:
+        return self.state.scene.url
+
+    def wait_job(self, job_id: int) -> dict:
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline:
+            job = self.http.get(f"/api/v1/jobs/{job_id}").json()
+            if job["state"] in ("succeeded", "failed", "cancelled"):
+                return job
+            time.sleep(0.05)
+        raise AssertionError(f"job {job_id} did not finish: {job}")
+
+    def run_job(self, url: str, body: dict) -> dict:
+        response = self.http.post(url, json=body)
+        response.raise_for_status()
+        job = self.wait_job(response.json()["id"])
+        if job["state"] != "succeeded":
+            raise AssertionError(f"{url} failed: {job}")
+        return job
+
+    def prepare_model(self, kind: str = "ssm") -> int:
+        """Collect a small dataset on the fake rig and train an active model of `kind`."""
+        dataset = self.run_job("/api/v1/datasets/collect", {"trial_sizes": [30, 30], "seed": 1})
+        trained = self.run_job("/api/v1/models/train", {
+            "dataset_id": dataset["result"]["dataset_id"], "kind": kind, "activate": True})
+        return trained["result"]["model_id"]
+
+
+@contextmanager
+def live_console(tmp_path: Path, **overrides: Any) -> Iterator[LiveConsole]:
+    fakes = server_fakes()
+    settings = fakes.test_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
+    session = fakes.FakeSession()
+    app = create_app(settings, open_rig=lambda _config: session,
+                     toolkit=fakes.FakeToolkit().toolkit())
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
+    thread = threading.Thread(target=server.run, name="live-console", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + WAIT_S
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the console app did not start")
+        time.sleep(0.05)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    base_url = f"http://127.0.0.1:{port}"
+    try:
+        with httpx.Client(base_url=base_url, timeout=WAIT_S) as http:
+            yield LiveConsole(base_url, http, app.state.console)
+    finally:
+        server.should_exit = True
+        thread.join(timeout=WAIT_S)

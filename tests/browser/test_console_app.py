@@ -1,0 +1,45 @@
+"""End to end in chromium on the real app (fake rig): click the table in the 3D console,
+press Go, and find the trial in the dashboard's history and on its own page."""
+
+from __future__ import annotations
+
+import pytest
+from live_console import live_console
+
+pytestmark = pytest.mark.browser
+
+TIMEOUT_MS = 60000
+
+
+def test_click_in_the_scene_runs_a_trial_that_the_dashboard_shows(browser, tmp_path):
+    with live_console(tmp_path) as console:
+        console.prepare_model("nink")  # the panel's first controller, nnkm, runs on NINK
+        context = browser.new_context(viewport={"width": 900, "height": 600})
+        page = context.new_page()
+        try:
+            page.goto(console.scene_url, timeout=TIMEOUT_MS)
+            page.get_by_text("Pose: x").wait_for(timeout=TIMEOUT_MS)
+            page.get_by_text("#1 (active)").wait_for(timeout=TIMEOUT_MS)
+            # The initial camera looks at the table inside the workspace: a click at the
+            # canvas centre comes back as a ray that the server intersects with z = 0.
+            box = page.locator("canvas").first.bounding_box()
+            page.mouse.click(box["x"] + box["width"] * 0.4, box["y"] + box["height"] / 2)
+            page.get_by_text("Target (table)").wait_for(timeout=TIMEOUT_MS)
+            target = console.state.scene.panel.selected_target()
+            page.get_by_role("button", name="Go", exact=True).click()
+            page.get_by_text("Trial 1: succeeded").wait_for(timeout=TIMEOUT_MS)
+
+            page.goto(f"{console.base_url}/dashboard/", timeout=TIMEOUT_MS)
+            row = page.locator("#trials tr[data-trial-id='1']")
+            row.wait_for(timeout=TIMEOUT_MS)
+            assert row.locator(".badge").inner_text() == "succeeded"
+            assert f"({target.x_mm:.1f}, {target.y_mm:.1f}) mm" in row.inner_text()
+            assert page.locator("#console-link").get_attribute("href") == console.scene_url
+
+            row.locator("a", has_text="#1").click()
+            page.wait_for_selector("body[data-ready=true]", timeout=TIMEOUT_MS)
+            measured = page.locator("#trajectory-plot g[data-series='measured'] circle")
+            assert measured.count() >= 2
+            assert page.locator("#pressure-plot g[data-series='p1 commanded'] path").count() == 1
+        finally:
+            context.close()
