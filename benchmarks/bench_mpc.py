@@ -4,12 +4,13 @@ Problem: N=30 lifted states, m=2 inputs, horizon R=20, pressure box and rate lim
 rig's SafetyLimits at 2 Hz), eps 1e-4. A step is what a re-plan from an image costs: lift
 the state (a 2-128-128-30 tanh encoder in numpy, like LINK's), build q, l and u, and solve,
 warm-started from the shifted previous solution. The baseline builds and solves the same
-problem from scratch each step with cvxpy (state-as-variable form) and OSQP at the same eps.
+problem from scratch each step with cvxpy and OSQP at the same eps.
 
-The model is a random stable dense A (spectral radius 0.95), random B and a random encoder:
-speed does not depend on what the weights mean, and trained models need not exist to
-measure it. Goals (issue 4): median step <= 150 us, p99 <= 1 ms, plan <= 20 ms, >= 30x
-faster than the baseline.
+The model is an EDMD fit (dense A, B by least squares) on 28 random tanh features plus the
+state itself, of a small lagged nonlinear plant in this file: no trained model need exist to
+measure speed, yet the plans are real plans (a model with a random A and a random encoder
+gives a degenerate QP whose answer is all zeros). Goals (issue 4): median step <= 150 us,
+p99 <= 1 ms, plan <= 20 ms, >= 30x faster than the baseline.
 """
 
 from __future__ import annotations
@@ -24,25 +25,42 @@ from controllers.mpc import LiftedMPC, MPCSettings
 from hardware.limits import SafetyLimits
 
 N_LIFT, N_INPUT, HORIZON, PLAN_STEPS = 30, 2, 20, 40
+REST_MM = np.array([70.0, 0.0])
 PERIOD_S = 0.5
 STEP_SAMPLES, PLAN_SAMPLES, BASELINE_SAMPLES = 2000, 40, 40
 
 
+def bench_plant_mm(x_mm: np.ndarray, u_kpa: np.ndarray) -> np.ndarray:
+    """A lagged, nonlinear two-chamber tip: each step halves the gap to a saturating map."""
+    bend = np.tanh((u_kpa[..., 0] - u_kpa[..., 1]) / 40.0)
+    settled = np.stack([70.0 - 8.0 * bend**2 - 0.05 * u_kpa.sum(axis=-1), 40.0 * bend], axis=-1)
+    return x_mm + 0.5 * (settled - x_mm)
+
+
 class RandomLiftedModel(LiftedLinearModel):
-    """A LINK-shaped model with random weights: tanh encoder 2-128-128-N, linear decoder."""
+    """A LINK-shaped model: z = [x/30, 28 random tanh features of x (2-128-128-28)].
+
+    A and B are fitted by least squares (EDMD) on random-walk data of bench_plant_mm, so
+    the plans are real plans; the decoder reads x back from the first two coordinates.
+    """
 
     kind: ClassVar[str] = "link"
     input_is_linear: ClassVar[bool] = True
 
     def __init__(self, seed: int = 0) -> None:
         rng = np.random.default_rng(np.random.SeedSequence(seed))
-        A = rng.normal(size=(N_LIFT, N_LIFT))
-        self._A = 0.95 * A / np.max(np.abs(np.linalg.eigvals(A)))
-        self._B = rng.normal(size=(N_LIFT, N_INPUT)) / 60.0
-        sizes = (2, 128, 128, N_LIFT)
-        self._layers = [(rng.normal(size=(a, b)) / np.sqrt(a), np.zeros(b))
+        sizes = (2, 128, 128, N_LIFT - 2)
+        self._layers = [(rng.normal(size=(a, b)) / np.sqrt(a), rng.normal(size=b) * 0.1)
                         for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
-        self._C = rng.normal(size=(2, N_LIFT)) * 5.0
+        U = np.clip(np.cumsum(rng.normal(0.0, 6.0, size=(4000, N_INPUT)), axis=0) % 120.0,
+                    0.0, 60.0)
+        X = np.empty((len(U) + 1, 2))
+        X[0] = REST_MM
+        for k, u in enumerate(U):
+            X[k + 1] = bench_plant_mm(X[k], u)
+        Z = self.lift(X)
+        G, *_ = np.linalg.lstsq(np.hstack([Z[:-1], U]), Z[1:], rcond=None)
+        self._A, self._B = G[:N_LIFT].T.copy(), G[N_LIFT:].T.copy()
 
     n_state = property(lambda self: 2)
     n_input = property(lambda self: N_INPUT)
@@ -51,13 +69,14 @@ class RandomLiftedModel(LiftedLinearModel):
     B = property(lambda self: self._B)
 
     def lift(self, x: np.ndarray) -> np.ndarray:
-        h = np.asarray(x, dtype=float) / 30.0
+        scaled = (np.asarray(x, dtype=float) - [65.0, 0.0]) / 30.0
+        h = scaled
         for W, b in self._layers:
             h = np.tanh(h @ W + b)
-        return h
+        return np.concatenate([scaled, h], axis=-1)
 
     def decode_state(self, z: np.ndarray) -> np.ndarray:
-        return np.asarray(z) @ self._C.T
+        return np.asarray(z)[..., :2] * 30.0 + [65.0, 0.0]
 
     def encode_input(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.asarray(u, dtype=float)
@@ -79,11 +98,16 @@ def _percentiles_us(samples_s: list[float]) -> tuple[float, float]:
     return float(np.median(arr)), float(np.percentile(arr, 99))
 
 
-def _targets(model: RandomLiftedModel, count: int, seed: int) -> list[np.ndarray]:
-    """Reachable targets: the model's settled states under random pressures."""
+def _targets(count: int, seed: int) -> list[np.ndarray]:
+    """Reachable targets: the plant's settled tips under random pressures."""
     rng = np.random.default_rng(np.random.SeedSequence(seed))
-    U = np.repeat(rng.uniform(0.0, 60.0, size=(count, 1, N_INPUT)), 60, axis=1)
-    return list(model.rollout(np.zeros((count, 2)), U)[:, -1])
+    targets = []
+    for u in rng.uniform(0.0, 60.0, size=(count, N_INPUT)):
+        x = REST_MM.copy()
+        for _ in range(40):
+            x = bench_plant_mm(x, u)
+        targets.append(x)
+    return targets
 
 
 def time_steps(mpc: LiftedMPC, targets: list[np.ndarray]) -> tuple[list[float], list[int]]:
@@ -101,7 +125,7 @@ def time_steps(mpc: LiftedMPC, targets: list[np.ndarray]) -> tuple[list[float], 
     per_target = STEP_SAMPLES // len(targets)
     for x_des in targets:
         q_target = mpc.target_term(x_des)
-        z, v_prev, warm = model.lift(np.zeros(2)), np.zeros(m), None
+        z, v_prev, warm = model.lift(REST_MM), np.zeros(m), None
         for _ in range(per_target):
             x = model.decode_state(z)
             started = time.perf_counter()
@@ -120,57 +144,59 @@ def time_plans(mpc: LiftedMPC, targets: list[np.ndarray]) -> list[float]:
     times = []
     for x_des in targets:
         started = time.perf_counter()
-        mpc.plan(np.zeros(2), x_des, PLAN_STEPS)
+        mpc.plan(REST_MM, x_des, PLAN_STEPS)
         times.append(time.perf_counter() - started)
     return times
 
 
 def cvxpy_step(mpc: LiftedMPC, x: np.ndarray, x_des: np.ndarray, v_prev: np.ndarray
-               ) -> tuple[float, np.ndarray]:
-    """Build eq. 13 with cvxpy from scratch and solve it with OSQP: (seconds, first input)."""
+               ) -> tuple[float, np.ndarray, str]:
+    """Build eq. 13 with cvxpy from scratch and solve it with OSQP: (s, first input, status).
+
+    It is the same condensed QP (same P, q, constraint rows) written as a cvxpy problem,
+    so the ratio measures building and setting up each step, not a different formulation.
+    (The state-as-variable form, Z and V both variables, ran into OSQP's 4000-iteration
+    limit at eps 1e-4 on this model and took over a second a step.)
+    """
     import cvxpy as cp
 
     started = time.perf_counter()
-    model, s, m = mpc.model, mpc.settings, N_INPUT
-    stage = np.ones((HORIZON, 1))
-    stage[-1] = s.terminal_weight
-    root_q = np.sqrt(stage * np.diag(mpc.weights.Q))        # Q is diagonal: (R, N)
-    root_r = np.sqrt(np.diag(mpc.weights.Rw))
-    root_s = np.sqrt(np.diag(mpc.weights.S))
-    z0, z_des = model.lift(x), model.lift(x_des)
-    Z = cp.Variable((HORIZON + 1, N_LIFT))
-    V = cp.Variable((HORIZON, m))
-    increments = cp.vstack([V[:1] - v_prev[None, :], V[1:] - V[:-1]])
-    cost = (cp.sum_squares(cp.multiply(root_q, Z[1:] - z_des[None, :]))
-            + cp.sum_squares(V @ np.diag(root_r)) + cp.sum_squares(increments @ np.diag(root_s)))
-    constraints = [Z[0] == z0, Z[1:] == Z[:-1] @ model.A.T + V @ model.B.T,
-                   mpc.low <= V, mpc.high >= V, cp.abs(increments) <= mpc.max_step]
-    problem = cp.Problem(cp.Minimize(cost), constraints)
-    problem.solve(solver=cp.OSQP, eps_abs=s.eps, eps_rel=s.eps, polishing=False,
-                  max_iter=4000)
-    return time.perf_counter() - started, np.asarray(V.value[0])
+    qp, m = mpc.qp, N_INPUT
+    P_upper = qp.P.toarray()
+    P = P_upper + np.triu(P_upper, 1).T
+    q = qp.linear_term(mpc.target_term(x_des), mpc.model.lift(x), v_prev)
+    lower, upper = qp.bounds(v_prev, mpc.low, mpc.high, mpc.max_step)
+    A_c = qp.A_c.toarray()
+    V = cp.Variable(qp.n_variables)
+    problem = cp.Problem(cp.Minimize(0.5 * cp.quad_form(V, cp.psd_wrap(P)) + q @ V),
+                         [A_c @ V >= lower, A_c @ V <= upper])
+    problem.solve(solver=cp.OSQP, eps_abs=mpc.settings.eps, eps_rel=mpc.settings.eps,
+                  polishing=False, max_iter=4000)
+    return time.perf_counter() - started, np.asarray(V.value[:m]), str(problem.status)
 
 
 def main() -> None:
     model = RandomLiftedModel(seed=0)
     mpc = LiftedMPC(model, SafetyLimits(), PERIOD_S, MPCSettings(horizon=HORIZON),
-                    state_samples=np.vstack(_targets(model, 200, seed=1)))
-    targets = _targets(model, 20, seed=2)
-    print(f"model: random stable dense A (N={N_LIFT}, m={N_INPUT}), random 2-128-128-{N_LIFT} "
-          "tanh encoder; no trained model needed")
+                    state_samples=np.vstack(_targets(200, seed=1)))
+    targets = _targets(20, seed=2)
+    radius = float(np.max(np.abs(np.linalg.eigvals(model.A))))
+    print(f"model: EDMD on random 2-128-128-{N_LIFT - 2} tanh features + x (N={N_LIFT}, "
+          f"m={N_INPUT}, dense A, spectral radius {radius:.3f}); not a trained NINK/LINK")
     print(f"QP: {mpc.qp.n_variables} variables, {mpc.qp.A_c.shape[0]} constraint rows "
           f"(box + rate), R={HORIZON}, eps {mpc.settings.eps}")
     time_steps(mpc, targets[:2])  # warm the caches
     step_times, iterations = time_steps(mpc, targets)
     step_med, step_p99 = _percentiles_us(step_times)
     plan_med, plan_p99 = _percentiles_us(time_plans(mpc, targets * 2))
-    base_times, first_gap = [], []
+    base_times, first_gap, statuses = [], [], []
     rng = np.random.default_rng(np.random.SeedSequence(3))
     for k in range(BASELINE_SAMPLES):
         x_des = targets[k % len(targets)]
-        x, v_prev = rng.uniform(-5, 5, size=2), rng.uniform(10.0, 50.0, size=2)
-        seconds, v0 = cvxpy_step(mpc, x, x_des, v_prev)
+        x, v_prev = REST_MM + rng.uniform(-5, 5, size=2), rng.uniform(10.0, 50.0, size=2)
+        seconds, v0, status = cvxpy_step(mpc, x, x_des, v_prev)
         base_times.append(seconds)
+        statuses.append(status)
         ours = mpc.solve_step(mpc.target_term(x_des), model.lift(x), v_prev, None)
         first_gap.append(float(np.max(np.abs(ours.x[:N_INPUT] - v0))))
     base_med, base_p99 = _percentiles_us(base_times)
@@ -180,7 +206,7 @@ def main() -> None:
           f"{plan_p99 / 1e3:.2f} ms (goal 20 ms)")
     print(f"cvxpy+OSQP rebuilt each step: median {base_med / 1e3:.2f} ms, p99 "
           f"{base_p99 / 1e3:.2f} ms; first input agrees with ours within "
-          f"{max(first_gap):.3f} kPa")
+          f"{max(first_gap):.3f} kPa; statuses {sorted(set(statuses))}")
     print(f"ratio baseline / ours (median step): {base_med / step_med:.0f}x (goal >= 30x)")
     print(f"ratio plan goal / plan median: {20e3 / plan_med:.2f}; step goal / step median: "
           f"{150.0 / step_med:.2f} (above 1 meets the goal)")

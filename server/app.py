@@ -247,8 +247,12 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
 
 def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_session,
                toolkit: Toolkit | None = None,
-               bootstrap_progress: BootstrapProgress | None = None) -> FastAPI:
-    """The console app; `open_rig` and `toolkit` are injectable so tests can use fakes."""
+               bootstrap_progress: BootstrapProgress | None = None,
+               on_ready: Callable[[ConsoleState], None] | None = None) -> FastAPI:
+    """The console app; `open_rig` and `toolkit` are injectable so tests can use fakes.
+
+    `bootstrap_progress` sees the first start's collection and training; `on_ready` is
+    called once everything runs (the CLI prints the URLs there)."""
     settings = settings or get_settings()
     settings.check_serving()
     toolkit = toolkit or Toolkit()
@@ -258,6 +262,8 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
         with ExitStack() as stack:
             app.state.console = build_console(settings, stack, open_rig, toolkit,
                                               bootstrap_progress)
+            if on_ready is not None:
+                on_ready(app.state.console)
             yield
 
     from server.api.errors import install_error_handlers

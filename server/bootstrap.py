@@ -82,7 +82,7 @@ def _default_model(kind: str, dataset_row: DatasetRow, preset: str, registry: Mo
     if folder.is_dir():
         log.info("registering the cached model %s", folder)
         model = toolkit.load_model(folder)
-        metrics = to_json(model.manifest()).get("metrics", {})
+        metrics = to_json(model.manifest).get("metrics", {})
         registry.add_model(model, name=name, kind=kind, dataset_id=dataset_row.id,
                            preset=preset, seed=BOOTSTRAP_SEED, metrics=metrics,
                            operator=OPERATOR, activate=True, folder=Path(folder))

@@ -202,7 +202,7 @@ class ModelRegistry:
                 raise ConflictError(f"a model named {name!r} exists already")
         if folder is None:
             folder = Path(self._save_model(model, self.models_dir / name))
-        manifest = to_json(model.manifest())
+        manifest = to_json(model.manifest)
         with self.db.session() as s:
             row = catalog.add_model(
                 s, name=name, kind=kind, dataset_id=dataset_id, path=str(folder),

@@ -17,6 +17,7 @@ import importlib
 import logging
 import queue
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from datetime import datetime
@@ -155,6 +156,7 @@ class Worker:
         self._queue: queue.Queue[int | None] = queue.Queue()
         self._lock = threading.Lock()
         self._queued: list[int] = []
+        self._submitted_monotonic: dict[int, float] = {}
         self._active: ActiveJobState | None = None
         self._cancel = threading.Event()
         self._thread: threading.Thread | None = None
@@ -197,6 +199,7 @@ class Worker:
             with self.db.session() as s:
                 job_id = job_store.create_job(s, kind, params, operator).id
             self._queued.append(job_id)
+            self._submitted_monotonic[job_id] = time.monotonic()
         self._queue.put(job_id)
         self.bus.publish("job", job_id=job_id, state="queued", kind=kind, progress=0.0)
         return job_id
@@ -230,6 +233,7 @@ class Worker:
             if job_id not in self._queued:
                 return False
             self._queued.remove(job_id)
+            self._submitted_monotonic.pop(job_id, None)
             with self.db.session() as s:
                 job_store.mark_finished(s, job_id, "cancelled", message=reason, error=reason)
         self.bus.publish("job", job_id=job_id, state="cancelled", message=reason)
@@ -325,9 +329,9 @@ class Worker:
             self._active = ActiveJobState(job_id, kind, params)
         self.bus.publish("job", job_id=job_id, state="running", kind=kind, progress=0.0)
         state, message, result, error = "failed", "", None, None
+        rig = GuardedRig(self.session, self.latched, self._cancel, self.snapshot)
         try:
             with self.session.claim(f"{WORKER_OWNER} (job {job_id})"):
-                rig = GuardedRig(self.session, self.latched, self._cancel, self.snapshot)
                 ctx = JobContext(job_id, params, operator, rig, self._cancel, self)
                 result = self._runners[kind](ctx)
             state, message = "succeeded", "done"
@@ -342,6 +346,10 @@ class Worker:
         finally:
             with self._lock:
                 self._active = None
+                submitted = self._submitted_monotonic.pop(job_id, None)
+        if result is not None and None not in (rig.first_command_monotonic, submitted):
+            # The console's speed goal: submit -> first pressure command on the rig.
+            result["first_command_latency_s"] = rig.first_command_monotonic - submitted
         with self.db.session() as s:
             job_store.mark_finished(s, job_id, state, message=message[:500], result=result,
                                     error=error[:2000] if error else None)

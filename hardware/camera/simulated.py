@@ -37,9 +37,17 @@ _NOISE_PAD = 32  # the noise pool is this much larger than a frame; frames take 
 _EMPTY_FRAMES = 8  # finished frames of the empty table that a rendered window is pasted into
 _JPEG_MCU_PX = 16  # JPEG's 4:2:0 coding unit; windows align to it so their blocks match a frame's
 _BOARD_SUPERSAMPLE = 3
-_CAP_POINTS = 9  # points on each round end cap of the body outline
+# Round end caps of the body outline: angles from one side, round the end, to the other.
+_CAP_ANGLES = np.linspace(0.5 * np.pi, -0.5 * np.pi, 9)[1:-1, None]
+_CAP_SIN, _CAP_COS = np.sin(_CAP_ANGLES), np.cos(_CAP_ANGLES)
 _SHADOW_BGR = (52, 56, 62)
 _CLAMP_BGR = (70, 70, 74)
+# Points along the boundary of the unit square, 12 a side: where a box's edge is sampled.
+_EDGE_T = np.linspace(0.0, 1.0, 12)
+_BOX_EDGE = np.concatenate([
+    np.column_stack([_EDGE_T, np.zeros(12)]), np.column_stack([_EDGE_T, np.ones(12)]),
+    np.column_stack([np.zeros(12), _EDGE_T]), np.column_stack([np.ones(12), _EDGE_T]),
+])
 
 
 class BackboneError(ConsoleError, ValueError):
@@ -235,14 +243,7 @@ class SimulatedCamera:
         ) - self._pad
         if u0 >= u1 or v0 >= v1:
             return None
-        t = np.linspace(0.0, 1.0, 12)
-        edge_u = np.concatenate([u0 + (u1 - u0) * t, u0 + (u1 - u0) * t, np.full(12, u0),
-                                 np.full(12, u1)])
-        edge_v = np.concatenate([np.full(12, v0), np.full(12, v1), v0 + (v1 - v0) * t,
-                                 v0 + (v1 - v0) * t])
-        ideal = np.column_stack([edge_u, edge_v, np.ones(edge_u.size)]) @ np.linalg.inv(self._K).T
-        distorted, _ = cv2.projectPoints(ideal, np.zeros(3), np.zeros(3), self._K, self._dist)
-        distorted = distorted.reshape(-1, 2)
+        distorted = self._distort_px(np.array([u0, v0]) + np.array([u1 - u0, v1 - v0]) * _BOX_EDGE)
         margin = self._blur_radius_px + 3
         mcu = _JPEG_MCU_PX
         w, h = self._size
@@ -252,6 +253,18 @@ class SimulatedCamera:
         if x0 >= x1 or y0 >= y1:
             return None
         return int(y0), int(y1), int(x0), int(x1)
+
+    def _distort_px(self, ideal_px: np.ndarray) -> np.ndarray:
+        """Undistorted pixels (N, 2) -> where the lens puts them in the frame (OpenCV's model)."""
+        (fx, _, cx), (_, fy, cy), _ = self._K
+        k1, k2, p1, p2 = self._dist
+        x = (ideal_px[:, 0] - cx) / fx
+        y = (ideal_px[:, 1] - cy) / fy
+        r2 = x * x + y * y
+        radial = 1.0 + k1 * r2 + k2 * r2 * r2
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        return np.column_stack([fx * xd + cx, fy * yd + cy])
 
     def _optics(self, canvas: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
         """Lens distortion, blur and gain of frame rows y0:y1, columns x0:x1 of `canvas`.
@@ -286,38 +299,39 @@ class SimulatedCamera:
         """Draw shadow, clamp, body, highlight and markers; returns the canvas-px bbox drawn.
 
         The body is a filled outline (offset curves and round caps): one scan-line fill is
-        about 20 times cheaper than a thick anti-aliased polyline of the same backbone.
+        about 20 times cheaper than a thick anti-aliased polyline of the same backbone. All
+        outlines are projected in one go, because per-shape numpy calls dominated the cost.
         """
         c = self.config
-        H = self._H_world_to_canvas
         radius_mm = 0.5 * c.body_diameter_mm
-        heading = pts_mm[1] - pts_mm[0]
-        heading = heading / max(float(np.linalg.norm(heading)), 1e-9)
+        heading = (pts_mm[1] - pts_mm[0]) / np.linalg.norm(pts_mm[1] - pts_mm[0])
         normal = np.array([-heading[1], heading[0]])
-        clamp = pts_mm[0] + np.array(
-            [-2.0 * heading + 9.0 * normal, -16.0 * heading + 9.0 * normal,
-             -16.0 * heading - 9.0 * normal, -2.0 * heading - 9.0 * normal]
+        clamp = pts_mm[0] + np.array([[-2.0, 9.0], [-16.0, 9.0], [-16.0, -9.0], [-2.0, -9.0]]) @ (
+            np.stack([heading, normal])
         )
-        body = _tube_outline(pts_mm, radius_mm)
-        shadow = body + np.array([0.6, -0.9])
-        highlight = _tube_outline(
-            pts_mm + 0.25 * c.body_diameter_mm * np.array([-0.3, 0.95]), 0.125 * c.body_diameter_mm
+        anchors, directions = _tube_outline(pts_mm)
+        body = anchors + radius_mm * directions
+        highlight = anchors + 0.25 * c.body_diameter_mm * np.array([-0.3, 0.95]) + (
+            0.125 * c.body_diameter_mm * directions
         )
-        bright = tuple(min(255, v + 22) for v in c.body_bgr)
         r = c.marker_radius_mm
-        markers = [
+        near_tip = _point_back_from_tip(pts_mm, c.near_tip_back_mm)
+        shapes = [
+            (body + np.array([0.6, -0.9]), _SHADOW_BGR),
+            (clamp, _CLAMP_BGR),
+            (body, c.body_bgr),
+            (highlight, tuple(min(255, v + 22) for v in c.body_bgr)),
             (pts_mm[0] + r * self._circle, c.base_bgr),
-            (_point_back_from_tip(pts_mm, c.near_tip_back_mm) + r * self._circle, c.near_tip_bgr),
+            (near_tip + r * self._circle, c.near_tip_bgr),
             (pts_mm[-1] + r * self._circle, c.tip_bgr),
         ]
-        extent = []
-        for outline_mm, colour in [(shadow, _SHADOW_BGR), (clamp, _CLAMP_BGR), (body, c.body_bgr),
-                                   (highlight, bright), *markers]:
-            outline = _fixed(H, outline_mm)
-            cv2.fillPoly(canvas, [outline], colour, cv2.LINE_AA, _SHIFT)
-            extent.append(outline)
-        corners = np.concatenate(extent)
-        return np.concatenate([corners.min(axis=0), corners.max(axis=0)]) / _ONE
+        outlines = _fixed(self._H_world_to_canvas, np.concatenate([o for o, _ in shapes]))
+        ends = np.cumsum([len(o) for o, _ in shapes])
+        start = 0
+        for (_, colour), end in zip(shapes, ends, strict=True):
+            cv2.fillPoly(canvas, [outlines[start:end]], colour, cv2.LINE_AA, _SHIFT)
+            start = end
+        return np.concatenate([outlines.min(axis=0), outlines.max(axis=0)]) / _ONE
 
 
 def planar_backbone_mm(
@@ -377,16 +391,19 @@ def _point_back_from_tip(pts_mm: np.ndarray, back_mm: float) -> np.ndarray:
     return np.array([np.interp(target, s, pts_mm[:, 0]), np.interp(target, s, pts_mm[:, 1])])
 
 
-def _tube_outline(pts_mm: np.ndarray, radius_mm: float) -> np.ndarray:
-    """Closed outline (N, 2) of a tube of `radius_mm` around a polyline, with round caps."""
+def _tube_outline(pts_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A tube's closed outline around a polyline, with round caps, as (anchors, directions):
+    the outline of radius r is ``anchors + r * directions`` (both (M, 2))."""
     tangent = np.gradient(pts_mm, axis=0)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
-    half = np.linspace(0.5 * np.pi, -0.5 * np.pi, _CAP_POINTS)[1:-1, None]
-    tip_cap = pts_mm[-1] + radius_mm * (np.sin(half) * normal[-1] + np.cos(half) * tangent[-1])
-    base_cap = pts_mm[0] - radius_mm * (np.sin(half) * normal[0] + np.cos(half) * tangent[0])
-    return np.concatenate([pts_mm + radius_mm * normal, tip_cap,
-                           (pts_mm - radius_mm * normal)[::-1], base_cap])
+    tip_cap = _CAP_SIN * normal[-1] + _CAP_COS * tangent[-1]
+    n_cap = len(tip_cap)
+    anchors = np.concatenate([pts_mm, np.repeat(pts_mm[-1:], n_cap, axis=0), pts_mm[::-1],
+                              np.repeat(pts_mm[:1], n_cap, axis=0)])
+    directions = np.concatenate([normal, tip_cap, -normal[::-1],
+                                 -(_CAP_SIN * normal[0] + _CAP_COS * tangent[0])])
+    return anchors, directions
 
 
 def _project(H: np.ndarray, pts_mm: np.ndarray) -> np.ndarray:

@@ -6,8 +6,9 @@ at the fixed ``pump.substep_s``; the rod is solved lazily, when a shape is asked
 cached on its actuation state, so a 0.5 s sample costs well under 2 ms.
 
 One seed is split into independent SeedSequence streams (fabrication spread, the pump loop's
-sensor noise, the sensor readings handed out), so the same seed gives bit-identical
-trajectories whatever else the caller does with its own copy of the seed.
+sensor noise, the sensor readings handed out). The same seed and commands give bit-identical
+trajectories however often shapes or readings are asked for, however time is split into
+steps, and whatever else the caller does with its own copy of the seed.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ log = logging.getLogger(__name__)
 
 GRAVITY_M_S2 = 9.81
 N_CHAMBERS = 2
+NOISE_BLOCK = 512  # substeps of pump-loop noise drawn at once
 
 
 class PlantInputError(ConsoleError, ValueError):
@@ -118,6 +120,8 @@ class SimulatedPlant:
         self._creep = [PronyCreep(config.creep.amplitudes, config.creep.time_constants_s, substep)
                        for _ in range(N_CHAMBERS)]
         self._drive_kpa = [0.0] * N_CHAMBERS
+        self._noise_rows: list[list[float]] = []
+        self._noise_index = 0
         self._time_s = 0.0
         self._pending_s = 0.0
         self._stage_mm = 0.0
@@ -181,14 +185,28 @@ class SimulatedPlant:
             if n == 0:
                 return
             self._pending_s = max(self._pending_s - n * substep, 0.0)
-            sigma = self.config.sensor.noise_sigma_kpa
-            noise = (sigma * self._loop_rng.standard_normal((n, N_CHAMBERS))).tolist()
             chambers = list(zip(self._pumps, self._hysteresis, self._creep, strict=True))
             drive = self._drive_kpa
-            for row in noise:
+            for _ in range(n):
+                row = self._next_loop_noise()
                 for c, (pump, hysteresis, creep) in enumerate(chambers):
                     pump.advance(pump.pressure_kpa + row[c])
                     drive[c] = creep.update(hysteresis.update(pump.pressure_kpa))
+
+    def _next_loop_noise(self) -> list[float]:
+        """The pump loop's sensor noise for one substep, drawn in blocks.
+
+        Block draws keep the cost per substep low and make the trajectory independent of how
+        the caller splits time: 50 x step(0.01) equals step(0.5) bit for bit.
+        """
+        if self._noise_index == len(self._noise_rows):
+            sigma = self.config.sensor.noise_sigma_kpa
+            self._noise_rows = (sigma * self._loop_rng.standard_normal(
+                (NOISE_BLOCK, N_CHAMBERS))).tolist()
+            self._noise_index = 0
+        row = self._noise_rows[self._noise_index]
+        self._noise_index += 1
+        return row
 
     # --- readings -------------------------------------------------------------------------
 

@@ -109,7 +109,7 @@ class PlanarRodSolver:
             if info != 0:
                 raise RodSolveError(f"singular rod Hessian (LAPACK info {info})")
             largest = float(np.abs(step).max())
-            if largest > 0.5:  # keep far-from-warm-start iterations inside Newton's basin
+            if largest > 0.5:  # a heavy load far from the rest shape: stay in Newton's basin
                 step *= 0.5 / largest
             phi -= step
             if largest < self.step_tolerance_rad:

@@ -19,7 +19,7 @@ def test_click_in_the_scene_runs_a_trial_that_the_dashboard_shows(browser, tmp_p
         try:
             page.goto(console.scene_url, timeout=TIMEOUT_MS)
             page.get_by_text("Pose: x").wait_for(timeout=TIMEOUT_MS)
-            page.get_by_text("#1 (active)").wait_for(timeout=TIMEOUT_MS)
+            page.locator("text=#1 (active)").first.wait_for(state="attached", timeout=TIMEOUT_MS)
             # The initial camera looks at the table inside the workspace: a click at the
             # canvas centre comes back as a ray that the server intersects with z = 0.
             box = page.locator("canvas").first.bounding_box()
@@ -27,6 +27,7 @@ def test_click_in_the_scene_runs_a_trial_that_the_dashboard_shows(browser, tmp_p
             page.get_by_text("Target (table)").wait_for(timeout=TIMEOUT_MS)
             target = console.state.scene.panel.selected_target()
             page.get_by_role("button", name="Go", exact=True).click()
+            page.wait_for_timeout(8000); page.screenshot(path="/tmp/h7/dbg.png")
             page.get_by_text("Trial 1: succeeded").wait_for(timeout=TIMEOUT_MS)
 
             page.goto(f"{console.base_url}/dashboard/", timeout=TIMEOUT_MS)

@@ -25,7 +25,7 @@ def distorted_px(camera: SimulatedCamera, world_mm: np.ndarray) -> np.ndarray:
 
 
 def workspace_grid_mm() -> np.ndarray:
-    x, y = np.meshgrid(np.linspace(-5.0, 115.0, 9), np.linspace(-70.0, 70.0, 9))
+    x, y = np.meshgrid(np.linspace(-5.0, 115.0, 9), np.linspace(-60.0, 60.0, 9))
     return np.column_stack([x.ravel(), y.ravel()])
 
 
@@ -50,7 +50,7 @@ def test_board_seen_upside_down_still_gives_the_world_frame():
     """Yawing the camera by 180 degrees flips the detected corner order; the black corner
     square must restore it."""
     flipped = SimulatedCamera(lambda: np.zeros((2, 2)),
-                              SimCameraConfig(camera_tilt_deg=(2.5, -1.5, 91.0)), seed=3)
+                              SimCameraConfig(camera_tilt_deg=(1.0, -1.5, -179.0)), seed=3)
     calibration = flipped.calibrate()
     world = workspace_grid_mm()[::4]
     measured = calibration.pixels_to_mm(distorted_px(flipped, world))
@@ -112,13 +112,13 @@ def test_missing_key_and_broken_json_are_clear(tmp_path, calibration):
 def test_frame_without_a_board_is_refused(camera):
     K, dist = camera.intrinsics()
     empty_table = camera.render(np.array([[500.0, 500.0], [501.0, 500.0]]))  # nothing in view
-    with pytest.raises(CalibrationError, match=r"no 8x11 chessboard"):
+    with pytest.raises(CalibrationError, match=r"no 11x8 chessboard"):
         calibrate_from_board(empty_table, BoardSpec(), K, dist)
 
 
 def test_board_spec_refuses_a_symmetric_board():
     with pytest.raises(ValueError, match="columns \\+ rows must be odd"):
-        BoardSpec(inner_corners=(8, 10))
+        BoardSpec(inner_corners=(11, 9))
 
 
 @pytest.mark.parametrize("reorder", [np.s_[::-1], np.s_[:, ::-1], np.s_[::-1, ::-1]])

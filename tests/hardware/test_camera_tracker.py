@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -107,7 +108,7 @@ def test_marker_without_its_colour_is_named(camera, tracker, marker):
 
 
 def test_tip_out_of_view_raises(camera, tracker):
-    frame = camera.render(planar_backbone_mm(90.0, (0.0, 0.0)))  # tip at x = 162 mm
+    frame = camera.render(planar_backbone_mm(120.0, (0.0, 0.0)))  # tip at x = 192 mm
     with pytest.raises(MarkerNotVisibleError, match="marker 'tip'"):
         tracker.track(frame)
 
@@ -115,7 +116,7 @@ def test_tip_out_of_view_raises(camera, tracker):
 def test_at_the_frame_edge_a_pose_is_accurate_or_refused(camera, tracker):
     """Sliding the tip out of view: every pose returned is right, the rest raise."""
     outcomes = []
-    for stage_mm in np.arange(40.0, 56.0, 0.5):  # tip x 112..128 mm, the view ends near 121
+    for stage_mm in np.arange(78.0, 94.0, 0.5):  # tip x 150..166 mm, the view ends near 157
         backbone = planar_backbone_mm(float(stage_mm), (0.0, 0.0))
         try:
             pose = tracker.track(camera.render(backbone))
@@ -131,10 +132,13 @@ def test_at_the_frame_edge_a_pose_is_accurate_or_refused(camera, tracker):
 
 def test_markers_too_far_apart_raise_geometry_error(tracker):
     stretched = SimulatedCamera(straight, SimCameraConfig(near_tip_back_mm=10.0), seed=1)
-    frame = stretched.render(planar_backbone_mm(0.0, (20.0, 20.0)))
+    backbone = planar_backbone_mm(0.0, (20.0, 20.0))  # points 0.5 mm apart
+    with pytest.raises(MarkerGeometryError, match="expected 5.0 mm") as info:
+        tracker.track(stretched.render(backbone))
     # 10 mm of arc back from the tip reaches into the bend: the chord is a little shorter.
-    with pytest.raises(MarkerGeometryError, match=r"'tip' and 'near_tip' are 9\.9\d mm apart"):
-        tracker.track(frame)
+    chord_mm = float(np.linalg.norm(backbone[-1] - backbone[-21]))
+    measured_mm = float(re.search(r"'tip' and 'near_tip' are ([\d.]+) mm", str(info.value))[1])
+    assert measured_mm == pytest.approx(chord_mm, abs=0.3)
 
 
 def test_same_seed_gives_the_same_tracked_poses(tracker):

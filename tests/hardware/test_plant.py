@@ -191,9 +191,27 @@ def test_same_seed_is_bit_identical_and_different_seed_differs() -> None:
         return np.array(sensed), np.array(shapes)
 
     first, again, other = run(seed), run(seed), run(np.random.SeedSequence(43))
+    quiet = SimulatedPlant(config, seed)  # same commands, but no shape asked for on the way
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        quiet.set_pressure_targets_kpa(rng.uniform(0.0, 60.0, 2))
+        quiet.step(0.5)
+    assert np.array_equal(quiet.backbone_mm(), first[1][-1])
     assert np.array_equal(first[0], again[0]) and np.array_equal(first[1], again[1])
     assert not np.allclose(first[1], other[1])
     assert np.array_equal(run(42)[1], first[1])
+
+
+def test_trajectory_does_not_depend_on_how_time_is_split() -> None:
+    coarse, fine = (SimulatedPlant(load_plant_config(None), 5) for _ in range(2))
+    for targets in ([20.0, 50.0], [60.0, 0.0], [5.0, 30.0]):
+        for plant in (coarse, fine):
+            plant.set_pressure_targets_kpa(targets)
+        coarse.step(2.5)
+        for _ in range(250):
+            fine.step(0.01)
+        assert np.array_equal(coarse.true_pressures_kpa(), fine.true_pressures_kpa())
+    assert np.array_equal(coarse.backbone_mm(), fine.backbone_mm())
 
 
 @pytest.mark.parametrize("targets", [[1.0], [np.nan, 1.0], [-1.0, 0.0], [0.0, 101.0]])

@@ -136,6 +136,7 @@ class FakeModel:
     kind: str
     state_columns_: tuple[str, ...] = ("x_mm", "y_mm", "theta_deg")
 
+    @property
     def manifest(self) -> dict:
         return {"kind": self.kind, "state_columns": list(self.state_columns_),
                 "metrics": {"rmse_mm": 0.5}}

@@ -128,10 +128,12 @@ def test_a_trial_end_to_end_is_stored_with_its_samples(ready):
     trial_id = job["result"]["trial_id"]
     trial = console.client.get(f"{API}/trials/{trial_id}").json()
     assert trial["status"] == "succeeded" and trial["model_id"] == model_id
+    assert 0.0 < job["result"]["first_command_latency_s"] < 15.0
     assert trial["job_id"] == job["id"] and trial["steps"] == 4
     assert len(trial["samples"]) == 4 + 2  # initial image, 4 steps, final image
     assert [s["seq"] for s in trial["samples"]] == list(range(6))
-    assert trial["samples"][1]["predicted_pose"] is not None
+    assert trial["samples"][1]["predicted_pose"]["theta_deg"] is None  # not NaN
+    assert trial["samples"][0]["commanded_kpa"] == []  # nothing commanded before the image
     assert trial["samples"][-1]["measured_pose"] == trial["final_pose"]
     final = trial["final_pose"]
     expected = math.hypot(final["x_mm"] - trial["target"]["x_mm"],

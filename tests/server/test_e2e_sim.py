@@ -1,0 +1,72 @@
+"""End to end on the real simulated bench and a real controller: collect, train, run a trial.
+
+Skipped only where a module this needs is absent from the build (never on a failure).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+pytest.importorskip("hardware.plant")
+pytest.importorskip("controllers.control")
+pytest.importorskip("controllers.training")
+pytest.importorskip("controllers.models.artifact")
+
+from hardware.dataset import Dataset  # noqa: E402
+from server.app import create_app  # noqa: E402
+from server.settings import Settings  # noqa: E402
+
+API = "/api/v1"
+WAIT_S = 300.0
+
+
+def wait(client: TestClient, job_id: int) -> dict:
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        job = client.get(f"{API}/jobs/{job_id}").json()
+        if job["state"] in ("succeeded", "failed", "cancelled"):
+            return job
+        time.sleep(0.05)
+    raise AssertionError(f"job {job_id} did not finish: {job}")
+
+
+def test_a_trial_on_the_simulated_bench_lands_in_the_store(tmp_path):
+    settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off",
+                        trial_steps=10, stream_interval_s=0.2)
+    with TestClient(create_app(settings)) as client:
+        r = client.post(f"{API}/datasets/collect",
+                        json={"trial_sizes": [150, 150, 150], "seed": 0})
+        collected = wait(client, r.json()["id"])
+        assert collected["state"] == "succeeded", collected
+        dataset_id = collected["result"]["dataset_id"]
+        r = client.post(f"{API}/models/train",
+                        json={"dataset_id": dataset_id, "kind": "ssm", "activate": True})
+        trained = wait(client, r.json()["id"])
+        assert trained["state"] == "succeeded", trained
+
+        # Aim at a pose the bench really reached: the sample nearest the data's centre.
+        folder = client.app.state.console.registry.get_dataset(dataset_id).path
+        xy = Dataset.load(folder).states[:, :2]
+        x_mm, y_mm = xy[np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1))]
+        r = client.post(f"{API}/jobs", json={
+            "target": {"x_mm": float(x_mm), "y_mm": float(y_mm)}, "controller": "ssm",
+            "imaging_budget": 1})
+        assert r.status_code == 202, r.text
+        job = wait(client, r.json()["id"])
+        assert job["state"] == "succeeded", job
+
+        trial = client.get(f"{API}/trials/{job['result']['trial_id']}").json()
+        assert trial["status"] == "succeeded" and trial["controller"] == "ssm"
+        phases = [s["phase"] for s in trial["samples"]]
+        assert phases[0] == "initial" and phases.count("move") == 10 and "settle" in phases
+        assert trial["final_pose"] == trial["samples"][-1]["measured_pose"]
+        assert np.isfinite(trial["position_error_mm"]) and trial["position_error_mm"] < 20.0
+        assert trial["plant_config_hash"] and trial["provenance"]["rig"]
+        health = client.get(f"{API}/health").json()
+        assert health["connected"] and health["active_job_id"] is None
+        scene = client.app.state.console.latest_state()
+        assert scene.backbone_mm is not None and scene.backbone_mm.shape[1] == 2
