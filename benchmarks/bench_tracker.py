@@ -1,4 +1,5 @@
-"""Render + track time per simulated camera frame, and the tracker's accuracy on those frames.
+"""Render + track time per simulated camera frame, and the tracker's accuracy on those frames
+(known shapes, then the plant's own shapes against its true tip pose).
 
 The collection renders and tracks one frame per sample (2,586 of them) inside a 30 s budget
 that the plant and the serial link share, so a frame should cost well under 8 ms. The
@@ -17,9 +18,11 @@ import numpy as np
 
 from hardware.camera import MarkerTracker
 from hardware.camera.simulated import SimulatedCamera, planar_backbone_mm
+from hardware.plant import SimulatedPlant, load_plant_config
 from hardware.pose import Pose
 
 N_FRAMES = 300
+N_PLANT_POSES = 60
 _KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 
@@ -86,6 +89,28 @@ def main() -> None:
           "(bound: mean <= 0.3)")
     print(f"theta error: mean {np.mean(error_deg):.2f} deg, max {np.max(error_deg):.2f} deg "
           "(bound: mean <= 1)")
+    plant_mm, plant_deg = plant_accuracy(tracker)
+    print(f"plant poses ({N_PLANT_POSES}, random pressures and stage): tip error mean "
+          f"{np.mean(plant_mm):.3f} mm, max {np.max(plant_mm):.3f} mm; theta error mean "
+          f"{np.mean(plant_deg):.2f} deg, max {np.max(plant_deg):.2f} deg")
+
+
+def plant_accuracy(tracker: MarkerTracker) -> tuple[list[float], list[float]]:
+    """Tracker error against the plant's own tip pose over random pressures and stage."""
+    seed_plant, seed_camera, seed_inputs = np.random.SeedSequence(7).spawn(3)
+    plant = SimulatedPlant(load_plant_config(None), seed_plant)
+    camera = SimulatedCamera(plant.backbone_mm, seed=seed_camera)
+    rng = np.random.default_rng(seed_inputs)
+    error_mm, error_deg = [], []
+    for _ in range(N_PLANT_POSES):
+        plant.set_pressure_targets_kpa(rng.uniform(0.0, 60.0, 2))
+        plant.set_stage_carriage_mm(float(rng.uniform(-5.0, 40.0)))
+        plant.step(3.0)
+        truth = plant.tip_pose()
+        pose = tracker.track(camera.read())
+        error_mm.append(pose.position_error_mm(truth))
+        error_deg.append(abs((pose.theta_deg - truth.theta_deg + 180.0) % 360.0 - 180.0))
+    return error_mm, error_deg
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hardware.camera import CameraCalibration, calibrate_from_board
+from hardware.camera import CameraCalibration
 from hardware.camera.simulated import SimCameraConfig, SimulatedCamera
 from hardware.firmware import FirmwareEmulator
 from hardware.plant import PlantConfig, SimulatedPlant, load_plant_config
@@ -45,12 +45,7 @@ class SimulatedBench:
         port = firmware.start()
         try:
             camera = SimulatedCamera(plant.backbone_mm, SimCameraConfig(), camera_seed)
-            camera_matrix, dist_coeffs = camera.intrinsics()
-            from hardware.camera.calibration import BoardSpec
-
-            calibration = calibrate_from_board(
-                camera.calibration_board_frame(), BoardSpec(), camera_matrix, dist_coeffs
-            )
+            calibration = camera.calibrate()
         except Exception:
             firmware.stop()
             raise

@@ -2,8 +2,8 @@
 
 World frame (overhead camera, table plane): x_mm runs along the insertion axis (the linear
 stage's axis, straight catheter pointing +x), y_mm is lateral (the wide direction of the
-bending workspace). theta_deg is the tip tangent angle from +x, counter-clockwise, and stays
-inside (-90, 90) so differences need no wrapping (as in the paper).
+bending workspace). theta_deg is the tip tangent angle from +x, counter-clockwise, in
+(-180, 180]; the catheter's own workspace keeps it far from the wrap (about -60 to +40 deg).
 """
 
 from __future__ import annotations

@@ -112,8 +112,8 @@ class ConsoleState:
         """Delete a model unless a queued or running job is about to use it."""
         self.registry.get_model(model_id)
         with self.db.session() as s:
-            waiting = [j.id for j in job_store.list_jobs(s, limit=10_000)[0]
-                       if j.state in job_store.UNFINISHED and j.params.get("model_id") == model_id]
+            waiting = [j.id for j in job_store.unfinished_jobs(s)
+                       if j.params.get("model_id") == model_id]
         if waiting:
             raise ConflictError(f"model {model_id} is used by jobs {waiting}; cancel them first")
         self.registry.delete(model_id)
@@ -236,7 +236,7 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     if settings.scene_enabled:
         from server.scene import SceneConfig, start_scene
 
-        state.scene = start_scene(state, SceneConfig(host=settings.host,
+        state.scene = start_scene(state, SceneConfig(host=settings.viser_host,
                                                      port=settings.viser_port))
         stack.callback(state.scene.stop)
 

@@ -42,6 +42,8 @@ class Settings(BaseSettings):
     )
     host: str = Field("127.0.0.1", description="bind address of the API and dashboard")
     port: int = Field(8000, ge=0, le=65535)
+    viser_host: str = Field("127.0.0.1", description="bind address of the 3D console; viser "
+                            "has no authentication, so keep it on loopback (or tunnel it)")
     viser_port: int = Field(8080, ge=0, le=65535, description="the 3D console (viser)")
     scene_enabled: bool = Field(True, description="start the viser scene with the app")
     static_dir: Path = Field(REPO_STATIC_DIR, description="the dashboard's files")

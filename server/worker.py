@@ -41,6 +41,7 @@ from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry, to_json
 log = logging.getLogger(__name__)
 
 WORKER_OWNER = "console worker"
+PROGRESS_WRITE_S = 0.2  # progress reaches the store at most this often (events: always)
 
 
 def _lazy(module: str, name: str) -> Callable[..., Any]:
@@ -99,6 +100,8 @@ class ActiveJobState:
     progress: float = 0.0
     message: str = "running"
     predicted_states: tuple[tuple[float, ...], ...] = ()
+    cancel: threading.Event = field(default_factory=threading.Event, repr=False,
+                                    compare=False)
 
 
 @dataclass
@@ -157,8 +160,9 @@ class Worker:
         self._lock = threading.Lock()
         self._queued: list[int] = []
         self._submitted_monotonic: dict[int, float] = {}
+        self._progress_written = 0.0
         self._active: ActiveJobState | None = None
-        self._cancel = threading.Event()
+        self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self._runners: dict[str, JobFunction] = {
             "trial": run_trial_job, "collect": run_collect_job,
@@ -178,7 +182,10 @@ class Worker:
             pending = list(self._queued)
         for job_id in pending:
             self._cancel_queued(job_id, "the console is shutting down")
-        self._cancel.set()
+        self._stopping.set()
+        active = self.active
+        if active is not None:
+            active.cancel.set()
         self._queue.put(None)
         if self._thread is not None:
             self._thread.join(timeout_s)
@@ -216,10 +223,10 @@ class Worker:
     def cancel(self, job_id: int) -> None:
         """Cancel a queued job at once, or ask the running one to stop at its next step."""
         with self._lock:
-            running = self._active is not None and self._active.job_id == job_id
+            active = self._active if self._active and self._active.job_id == job_id else None
             queued = job_id in self._queued
-        if running:
-            self._cancel.set()
+        if active is not None:
+            active.cancel.set()
             return
         if queued:
             self._cancel_queued(job_id, "cancelled before it started")
@@ -252,7 +259,7 @@ class Worker:
                 active = self._active
                 pending = list(self._queued)
             if active is not None:
-                self._cancel.set()
+                active.cancel.set()
                 cancelled.append(active.job_id)
             cancelled += [j for j in pending if self._cancel_queued(j, "cancelled by e-stop")]
             self.snapshot.update(estop_latched=True, commanded_kpa=(0.0,) * self.session.n_inputs)
@@ -282,11 +289,14 @@ class Worker:
             if self._active is not None and self._active.job_id == job_id:
                 self._active = replace(self._active, progress=fraction,
                                        message=message or self._active.message)
-        fields: dict[str, Any] = {"progress": fraction}
-        if message:
-            fields["message"] = message[:500]
-        with self.db.session() as s:
-            job_store.update_job(s, job_id, **fields)
+        now = time.monotonic()
+        if now - self._progress_written >= PROGRESS_WRITE_S:
+            self._progress_written = now
+            fields: dict[str, Any] = {"progress": fraction}
+            if message:
+                fields["message"] = message[:500]
+            with self.db.session() as s:
+                job_store.update_job(s, job_id, **fields)
         self.bus.publish("job", job_id=job_id, state="running", progress=fraction,
                          message=message)
 
@@ -324,21 +334,23 @@ class Worker:
         with self.db.session() as s:
             row = job_store.mark_running(s, job_id)
             kind, params, operator = row.kind, dict(row.params), row.operator
-        self._cancel = threading.Event()
+        cancel = threading.Event()
+        if self._stopping.is_set():
+            cancel.set()
         with self._lock:
-            self._active = ActiveJobState(job_id, kind, params)
+            self._active = ActiveJobState(job_id, kind, params, cancel=cancel)
         self.bus.publish("job", job_id=job_id, state="running", kind=kind, progress=0.0)
         state, message, result, error = "failed", "", None, None
-        rig = GuardedRig(self.session, self.latched, self._cancel, self.snapshot)
+        rig = GuardedRig(self.session, self.latched, cancel, self.snapshot)
         try:
             with self.session.claim(f"{WORKER_OWNER} (job {job_id})"):
-                ctx = JobContext(job_id, params, operator, rig, self._cancel, self)
+                ctx = JobContext(job_id, params, operator, rig, cancel, self)
                 result = self._runners[kind](ctx)
             state, message = "succeeded", "done"
         except (JobCancelledError, EStopLatchedError) as e:
             state, message, error = "cancelled", str(e), str(e)
         except ConsoleError as e:
-            state = "cancelled" if self._cancel.is_set() else "failed"
+            state = "cancelled" if cancel.is_set() else "failed"
             message, error = str(e), f"{type(e).__name__}: {e}"
         except Exception as e:  # a bug in a job must not kill the worker thread
             log.exception("job %d crashed", job_id)

@@ -39,13 +39,16 @@ class TrainConfig(BaseModel):
     input_weight: float = Field(1.0, ge=0.0, description="input-decoder inversion (NINK)")
     dtype: Literal["float32", "float64"] = "float32"
     ridge: float = Field(0.0, ge=0.0, description="ridge of the EDMD / SSM least squares")
+    torch_threads: int = Field(1, ge=1, description="intra-op threads while training: these "
+                               "nets are too small to gain, and on a loaded 2-core machine 2 "
+                               "threads ran 7x slower than 1 (measured)")
 
 
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(batch_size=8, lr=1e-3, max_epochs=200, decoder_epochs=50,
                          schedule="paper"),
-    "fast": TrainConfig(batch_size=64, lr=3e-3, max_epochs=300, schedule="joint",
-                        lr_schedule="cosine", patience=25),
+    "fast": TrainConfig(batch_size=128, lr=5e-3, max_epochs=80, schedule="joint",
+                        lr_schedule="cosine", patience=15),
 }
 
 

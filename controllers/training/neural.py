@@ -101,6 +101,22 @@ def train_neural(
     without improvement and keeps the weights of the best validation epoch; otherwise it
     runs every epoch and keeps the last weights (the paper's protocol).
     """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.torch_threads)
+    try:
+        return _train(kind, train, val, config, seed, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(
+    kind: str,
+    train: Dataset,
+    val: Dataset | None,
+    config: TrainConfig,
+    seed: int,
+    progress: ProgressCallback | None,
+) -> tuple[NeuralKoopman, list[dict[str, float | str | None]], int]:
     dtype = torch.float64 if config.dtype == "float64" else torch.float32
     generator = torch_generator(seed)
     state_scaler = BoxScaler.fit(train.states)

@@ -40,6 +40,12 @@ def list_jobs(
     return list(rows), total
 
 
+def unfinished_jobs(session: Session) -> list[JobRow]:
+    """Queued and running jobs, oldest first."""
+    query = select(JobRow).where(JobRow.state.in_(UNFINISHED)).order_by(JobRow.id)
+    return list(session.scalars(query))
+
+
 def update_job(session: Session, job_id: int, **fields: Any) -> JobRow:
     row = get_job(session, job_id)
     for name, value in fields.items():

@@ -44,7 +44,8 @@ class SceneConfig:
     port: int = 8080
     refresh_interval_s: float = 0.1
     choices_interval_s: float = 2.0
-    stage_max_mm: float = 40.0  # SafetyLimits.stage_max_mm: bounds the suggested offset
+    # SafetyLimits' stage_min_mm / stage_max_mm: bound the suggested stage offset.
+    stage_limits_mm: tuple[float, float] = (-5.0, 40.0)
     geometry: CatheterGeometry = field(default_factory=CatheterGeometry)
 
 
@@ -68,7 +69,7 @@ class SceneConsole:
         self.layers = SceneLayers(self.server, phantom, config.geometry)
         self.panel = ControlPanel(
             self.server, backend, Picker(phantom), self._on_target,
-            config.stage_max_mm,
+            config.stage_limits_mm,
         )
         self.refresh()
         self.panel.refresh_choices()

@@ -107,12 +107,12 @@ class ControlPanel:
         backend: SceneBackend,
         picker: Picker,
         on_target: Callable[[TargetPose | None], None],
-        stage_max_mm: float,
+        stage_limits_mm: tuple[float, float],
     ) -> None:
         self._backend = backend
         self._picker = picker
         self._on_target = on_target
-        self._stage_max_mm = stage_max_mm
+        self._stage_limits_mm = stage_limits_mm
         self._stage_mm = 0.0
         self._lock = threading.Lock()
         self._target: TargetPose | None = None
@@ -127,7 +127,8 @@ class ControlPanel:
             self.target_md = gui.add_markdown("Click the table or the phantom to set a target.")
             self.auto_offset = gui.add_checkbox("Auto stage offset", True)
             self.stage_offset = gui.add_number(
-                "Stage offset (mm)", 0.0, min=-stage_max_mm, max=stage_max_mm, step=0.5
+                "Stage offset (mm)", 0.0, min=stage_limits_mm[0] - stage_limits_mm[1],
+                max=stage_limits_mm[1] - stage_limits_mm[0], step=0.5,
             )
         with gui.add_folder("Job"):
             self.controller = gui.add_dropdown("Controller", [NO_CONTROLLER])
@@ -173,11 +174,12 @@ class ControlPanel:
         if self.auto_offset.value:
             # The offset is relative to where the stage is now (as the job API takes it).
             reach = None if workspace is None else workspace + np.array([stage_mm, 0.0])
-            dx = stage_offset_for(pick.target, reach, self._stage_max_mm - stage_mm)
+            low, high = self._stage_limits_mm
+            dx = stage_offset_for(pick.target, reach, low - stage_mm, high - stage_mm)
             if dx is not None:
                 self.stage_offset.value = dx
             elif workspace is not None:
-                text += "  \nOutside the workspace even with the stage fully advanced."
+                text += "  \nOutside the workspace at every stage position."
         self.target_md.content = text
         self._on_target(pick.target)
 
@@ -208,8 +210,8 @@ class ControlPanel:
         except ConsoleError as e:
             log.info("scene job refused: %s", e)
             nearest = getattr(e, "nearest", None)
-            hint = "" if not nearest else "  \nNearest reachable: " + ", ".join(
-                f"{v:.1f}" for v in nearest
+            hint = "" if not nearest or "nearest" in str(e) else (
+                "  \nNearest reachable: " + ", ".join(f"{v:.1f}" for v in nearest)
             )
             self.message_md.content = f"Refused: {e}{hint}"
             return None

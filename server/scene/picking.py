@@ -83,17 +83,22 @@ def inside_polygon(xy: np.ndarray, polygon: np.ndarray) -> bool:
 
 
 def stage_offset_for(
-    target: TargetPose, workspace_mm: np.ndarray | None, max_offset_mm: float, step_mm: float = 0.5
+    target: TargetPose, workspace_mm: np.ndarray | None, min_offset_mm: float,
+    max_offset_mm: float, step_mm: float = 0.5,
 ) -> float | None:
-    """The smallest stage advance that brings the target into the bending workspace.
+    """The smallest stage move (either way) that brings the target into the workspace.
 
     This is Exp 2's dx = x_d - x_w with the nearest reachable x_w on the target's line of
-    constant y: 0 when the target is already inside, None when no advance up to
-    max_offset_mm reaches it (or when the workspace is unknown).
+    constant y: 0 when the target is already inside, None when no move within
+    [min_offset_mm, max_offset_mm] reaches it (or when the workspace is unknown).
     """
     if workspace_mm is None or len(workspace_mm) < 3:
         return None
-    for dx in np.arange(0.0, max_offset_mm + 1e-9, step_mm):
-        if inside_polygon(np.array([target.x_mm - dx, target.y_mm]), workspace_mm):
-            return float(dx)
+    reach = max(max_offset_mm, -min_offset_mm, 0.0)
+    for size in np.arange(0.0, reach + 1e-9, step_mm):
+        for dx in (size, -size):
+            if min_offset_mm - 1e-9 <= dx <= max_offset_mm + 1e-9 and inside_polygon(
+                np.array([target.x_mm - dx, target.y_mm]), workspace_mm
+            ):
+                return float(dx)
     return None

@@ -20,14 +20,19 @@ def test_click_in_the_scene_runs_a_trial_that_the_dashboard_shows(browser, tmp_p
             page.goto(console.scene_url, timeout=TIMEOUT_MS)
             page.get_by_text("Pose: x").wait_for(timeout=TIMEOUT_MS)
             page.locator("text=#1 (active)").first.wait_for(state="attached", timeout=TIMEOUT_MS)
-            # The initial camera looks at the table inside the workspace: a click at the
-            # canvas centre comes back as a ray that the server intersects with z = 0.
+            # Aim the browser's camera at the middle of the workspace: a click at the canvas
+            # centre then comes back as a ray that the server intersects with z = 0 there.
+            x_mm, y_mm = console.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
+            (client,) = console.state.scene.server.get_clients().values()
+            client.camera.look_at = (float(x_mm), float(y_mm), 0.0)
+            client.camera.position = (float(x_mm) - 10.0, float(y_mm) - 30.0, 150.0)
+            page.wait_for_timeout(1500)
             box = page.locator("canvas").first.bounding_box()
-            page.mouse.click(box["x"] + box["width"] * 0.4, box["y"] + box["height"] / 2)
-            page.get_by_text("Target (table)").wait_for(timeout=TIMEOUT_MS)
+            page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+            page.get_by_text("Target (").wait_for(timeout=TIMEOUT_MS)
             target = console.state.scene.panel.selected_target()
+            assert abs(target.x_mm - x_mm) < 3.0 and abs(target.y_mm - y_mm) < 3.0
             page.get_by_role("button", name="Go", exact=True).click()
-            page.wait_for_timeout(8000); page.screenshot(path="/tmp/h7/dbg.png")
             page.get_by_text("Trial 1: succeeded").wait_for(timeout=TIMEOUT_MS)
 
             page.goto(f"{console.base_url}/dashboard/", timeout=TIMEOUT_MS)

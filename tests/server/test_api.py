@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import io
 import math
+import socket
+import threading
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -298,3 +300,35 @@ def test_restart_keeps_the_store_and_fails_jobs_left_open(tmp_path):
         assert [d["id"] for d in console.client.get(f"{API}/datasets").json()] == [dataset_id]
         job = console.client.get(f"{API}/jobs/{orphan}").json()
         assert job["state"] == "failed" and "stopped" in job["error"]
+
+
+def test_the_scene_starts_with_the_app_on_loopback(tmp_path):
+    from conftest import running_console
+
+    with running_console(tmp_path, scene_enabled=True, viser_port=0) as console:
+        url = console.client.get(f"{API}/health").json()["scene_url"]
+        assert url.startswith("http://127.0.0.1:")
+        port = int(url.rsplit(":", 1)[1].strip("/"))
+        socket.create_connection(("127.0.0.1", port), timeout=5).close()
+    with pytest.raises(OSError):  # the lifespan's teardown stopped it
+        socket.create_connection(("127.0.0.1", port), timeout=5).close()
+
+
+def test_stream_carries_job_progress_and_samples_as_they_happen(ready):
+    console, _, _ = ready
+    body = {"target": inside(console), "controller": "ssm"}
+    seen: list[str] = []
+    with console.client.stream("GET", f"{API}/stream", params={"max_events": 400}) as r:
+        lines = r.iter_lines()
+        assert next(lines) == "event: state"
+        submitter = threading.Thread(target=console.post, args=(f"{API}/jobs",),
+                                     kwargs={"json": body})
+        submitter.start()
+        for line in lines:
+            if line.startswith("event: "):
+                seen.append(line.removeprefix("event: "))
+            if line.startswith("data: ") and '"state": "succeeded"' in line:
+                break
+        submitter.join()
+    assert {"job", "sample", "trial"} <= set(seen)
+    assert seen.index("sample") < len(seen) - 1 - seen[::-1].index("trial")

@@ -121,13 +121,16 @@ def test_inside_polygon_even_odd():
     assert not inside_polygon(np.array([5.0, 11.0]), SQUARE)
 
 
-def test_stage_offset_is_the_smallest_advance_into_the_workspace():
+def test_stage_offset_is_the_smallest_move_into_the_workspace():
     from server.scene.backend import TargetPose
 
-    assert stage_offset_for(TargetPose(10.0, 0.0), SQUARE, 40.0) == 0.0
-    assert stage_offset_for(TargetPose(27.2, 0.0), SQUARE, 40.0) == pytest.approx(7.5)
-    assert stage_offset_for(TargetPose(80.0, 0.0), SQUARE, 40.0) is None
-    assert stage_offset_for(TargetPose(10.0, 0.0), None, 40.0) is None
+    assert stage_offset_for(TargetPose(10.0, 0.0), SQUARE, -5.0, 40.0) == 0.0
+    assert stage_offset_for(TargetPose(27.2, 0.0), SQUARE, -5.0, 40.0) == pytest.approx(7.5)
+    # Behind the workspace: retract, within the stage's travel.
+    assert stage_offset_for(TargetPose(-3.2, 0.0), SQUARE, -5.0, 40.0) == pytest.approx(-3.5)
+    assert stage_offset_for(TargetPose(-8.0, 0.0), SQUARE, -5.0, 40.0) is None
+    assert stage_offset_for(TargetPose(80.0, 0.0), SQUARE, -5.0, 40.0) is None
+    assert stage_offset_for(TargetPose(10.0, 0.0), None, -5.0, 40.0) is None
 
 
 def _tracked(angles_rad: tuple[float, float], stage_mm: float, miss_mm: float) -> Pose:

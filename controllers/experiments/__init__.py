@@ -1,0 +1,6 @@
+"""The paper's experiments, run through a rig session: Exp 1 (Table I), Exp 2 (Table II)."""
+
+from controllers.experiments.common import Attempt
+from controllers.experiments.exp1 import Exp1Config, Exp1Outcome, run_exp1
+
+__all__ = ["Attempt", "Exp1Config", "Exp1Outcome", "run_exp1"]

@@ -1,0 +1,64 @@
+"""Take the README's screenshots (docs/screenshots/*.png) with Debian's headless chromium.
+
+Run from the repository root: ``.venv/bin/python tests/browser/take_screenshots.py``. It
+serves the real app on the server tests' fake rig, runs a few trials from the 3D console's
+backend, and photographs the console, the trial history, one trial and the summary.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from playwright.sync_api import sync_playwright
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from conftest import CHROMIUM_ARGS  # noqa: E402
+from live_console import live_console  # noqa: E402
+
+OUT = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
+TIMEOUT_MS = 90000
+
+
+def main() -> None:
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        raise SystemExit("Debian's chromium is not installed (apt-get install chromium)")
+    OUT.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp, live_console(Path(tmp)) as console:
+        model_id = console.prepare_model("nink")
+        polygon = console.state.registry.default_workspace().polygon_mm[:-1]
+        centre = polygon.mean(axis=0)
+        for k, y_mm in enumerate((-8.0, 0.0, 6.0)):
+            console.run_job("/api/v1/jobs", {
+                "target": {"x_mm": float(centre[0]), "y_mm": float(centre[1] + y_mm)},
+                "controller": "nnkm", "model_id": model_id, "imaging_budget": k,
+            })
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 860})
+            page.goto(console.scene_url, timeout=TIMEOUT_MS)
+            page.get_by_text("Trial 3:").wait_for(timeout=TIMEOUT_MS)
+            page.wait_for_timeout(6000)
+            close = page.locator("button.mantine-Notification-closeButton")
+            if close.count():
+                close.first.click()
+            page.wait_for_timeout(1500)
+            page.screenshot(path=str(OUT / "console-3d.png"))
+            page.goto(f"{console.base_url}/dashboard/", timeout=TIMEOUT_MS)
+            page.locator("#trials tr[data-trial-id='3']").wait_for(timeout=TIMEOUT_MS)
+            page.screenshot(path=str(OUT / "dashboard-trials.png"))
+            page.goto(f"{console.base_url}/dashboard/trial.html?id=3", timeout=TIMEOUT_MS)
+            page.wait_for_selector("body[data-ready=true]", timeout=TIMEOUT_MS)
+            page.screenshot(path=str(OUT / "dashboard-trial.png"), full_page=True)
+            page.goto(f"{console.base_url}/dashboard/summary.html", timeout=TIMEOUT_MS)
+            page.wait_for_selector("body[data-ready=true]", timeout=TIMEOUT_MS)
+            page.screenshot(path=str(OUT / "dashboard-summary.png"))
+            browser.close()
+    print(f"screenshots in {OUT}")
+
+
+if __name__ == "__main__":
+    main()
