@@ -26,14 +26,15 @@ from typing import Any
 import numpy as np
 
 from hardware.errors import ConfigError, ConsoleError, EStopLatchedError, RigBusyError
-from hardware.pose import Pose
+from hardware.pose import STATE_NAMES, Pose
 from hardware.session import RigSession
 from hardware.version import software_version
 from server.db import jobs as job_store
 from server.db import trials as trial_store
 from server.db.engine import Database
 from server.db.tables import utc_now
-from server.errors import ConflictError, JobCancelledError, NotFoundError
+from server.db.tables import ModelRow
+from server.errors import ConflictError, JobCancelledError, UnavailableError
 from server.events import EventBus
 from server.guard import GuardedRig, SnapshotHolder
 from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry, to_json
@@ -58,12 +59,42 @@ def _lazy(module: str, name: str) -> Callable[..., Any]:
     return call
 
 
-def _optional(module: str, name: str) -> Callable[..., Any] | None:
-    """`module.name` when this build has it, else None (the API then answers 503)."""
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """How the console runs one of the paper's experiments.
+
+    ``run(session, controllers, out_dir, seed, on_attempt)`` drives the rig and calls
+    ``on_attempt`` with each finished Attempt (method, target, target_id, attempt, status,
+    imaging_budget, result: TrialResult); ``state_columns`` are the states its models use.
+    """
+
+    state_columns: tuple[str, ...]
+    attempts_per_method: int
+    run: Callable[..., Any]
+
+
+def paper_experiments() -> dict[str, ExperimentSpec]:
+    """Exp 1 / Exp 2 from controllers.experiments, as far as this build has them."""
     try:
-        return getattr(importlib.import_module(module), name, None)
+        module = importlib.import_module("controllers.experiments")
     except ModuleNotFoundError:
-        return None
+        return {}
+    specs: dict[str, ExperimentSpec] = {}
+    if hasattr(module, "run_exp1"):
+        def exp1(session, controllers, out_dir, seed, on_attempt):
+            config = module.Exp1Config(seed=seed)
+            return module.run_exp1(session, controllers, out_dir, config, progress=on_attempt)
+
+        default = module.Exp1Config()
+        specs["exp1"] = ExperimentSpec(("x_mm", "y_mm"),
+                                       default.n_targets * len(default.imaging_budgets), exp1)
+    if hasattr(module, "run_exp2"):
+        def exp2(session, controllers, out_dir, seed, on_attempt):
+            config = module.Exp2Config(seed=seed)
+            return module.run_exp2(session, controllers, out_dir, config, progress=on_attempt)
+
+        specs["exp2"] = ExperimentSpec(STATE_NAMES, 5 * 8, exp2)
+    return specs
 
 
 @dataclass(frozen=True)
@@ -86,8 +117,8 @@ class Toolkit:
         default_factory=lambda: _lazy("controllers.control", "Target"))
     run_trial: Callable[..., Any] = field(
         default_factory=lambda: _lazy("controllers.control", "run_open_loop_trial"))
-    run_experiment: Callable[..., Any] | None = field(default_factory=lambda: _optional(
-        "controllers.experiments", "run_experiment"))
+    experiments: dict[str, ExperimentSpec] = field(
+        default_factory=lambda: paper_experiments())
 
 
 @dataclass(frozen=True)
@@ -395,92 +426,129 @@ def training_fraction(update: Any) -> float:
     return min(max(float(update.epoch) / max(float(update.max_epochs), 1.0), 0.0), 1.0)
 
 
-def run_trial_job(ctx: JobContext) -> dict[str, Any]:
-    """One open-loop trial (Algorithm 1); every sample is committed as it arrives."""
-    p = ctx.params
-    kit = ctx.toolkit
-    model_row = ctx.registry.resolve(p["controller"], p.get("model_id"))
-    model = ctx.registry.load(model_row)
-    controller = kit.build_controller(p["controller"], model, ctx.rig.limits,
-                                      control_period_s=ctx.worker.control_period_s)
-    t = p["target"]
-    target = kit.make_target(t["x_mm"], t["y_mm"], t.get("theta_deg"))
-    steps = int(p.get("steps") or ctx.worker.control_steps)
-    with ctx.db.session() as s:
-        trial_id = trial_store.create_trial(
-            s, job_id=ctx.job_id, experiment=p.get("experiment"), controller=p["controller"],
-            model_id=model_row.id, model_hash=model_row.model_hash,
-            target_x_mm=t["x_mm"], target_y_mm=t["y_mm"], target_theta_deg=t.get("theta_deg"),
-            imaging_budget=p["imaging_budget"], stage_offset_mm=p.get("stage_offset_mm") or 0.0,
-            steps=steps, seed=p.get("seed"),
-            plant_config_hash=ctx.rig.provenance().get("plant_config_hash"),
-            software_version=software_version(), operator=ctx.operator,
-            provenance={"rig": ctx.rig.provenance(), "model": model_row.name,
-                        "model_manifest_kind": model_row.kind},
-        ).id
-    ctx.worker.bus.publish("trial", trial_id=trial_id, job_id=ctx.job_id, status="running")
-    seq = 0
-    first_pose: list[Pose] = []
+class TrialRecorder:
+    """Writes one trial and its samples to the store, each sample in its own commit, and
+    publishes them on the live stream; used live by trials and after each experiment
+    attempt."""
 
-    def on_sample(sample: Any) -> None:
-        nonlocal seq
-        measured: Pose | None = sample.measured
-        if measured is not None and not first_pose:
-            first_pose.append(measured)
-        predicted = _predicted_fields(sample.predicted)
+    def __init__(self, ctx: JobContext, model_row: ModelRow, controller: str,
+                 target: dict[str, Any], steps: int, experiment: str | None = None) -> None:
+        self.ctx = ctx
+        self.seq = 0
+        self.steps = steps
+        self.first_pose: Pose | None = None
+        p = ctx.params
+        provenance = ctx.rig.provenance()
         with ctx.db.session() as s:
+            self.trial_id = trial_store.create_trial(
+                s, job_id=ctx.job_id, experiment=experiment, controller=controller,
+                model_id=model_row.id, model_hash=model_row.model_hash,
+                target_x_mm=target["x_mm"], target_y_mm=target["y_mm"],
+                target_theta_deg=target.get("theta_deg"),
+                imaging_budget=int(p.get("imaging_budget") or 0),
+                stage_offset_mm=p.get("stage_offset_mm") or 0.0, steps=steps,
+                seed=p.get("seed"), plant_config_hash=provenance.get("plant_config_hash"),
+                software_version=software_version(), operator=ctx.operator,
+                provenance={"rig": provenance, "model": model_row.name,
+                            "model_kind": model_row.kind},
+            ).id
+        ctx.worker.bus.publish("trial", trial_id=self.trial_id, job_id=ctx.job_id,
+                               status="running")
+
+    def sample(self, sample: Any) -> None:
+        """Store one TrialSample (time_s, phase, p_cmd_kpa, p_meas_kpa, stage_mm,
+        predicted, measured) and publish it."""
+        measured: Pose | None = sample.measured
+        if measured is not None and self.first_pose is None:
+            self.first_pose = measured
+        predicted = _predicted_fields(sample.predicted)
+        with self.ctx.db.session() as s:
             trial_store.add_sample(
-                s, trial_id, seq, time_s=float(sample.time_s), phase=str(sample.phase),
+                s, self.trial_id, self.seq, time_s=float(sample.time_s),
+                phase=str(sample.phase),
                 stage_mm=None if sample.stage_mm is None else float(sample.stage_mm),
                 commanded_kpa=_floats(sample.p_cmd_kpa) or [],
                 measured_kpa=_floats(sample.p_meas_kpa), **predicted,
                 **_pose_fields("measured", measured),
             )
         if predicted["predicted_x_mm"] is not None:
-            ctx.worker.add_predicted(ctx.job_id, tuple(
+            self.ctx.worker.add_predicted(self.ctx.job_id, tuple(
                 v for v in predicted.values() if v is not None))
-        ctx.worker.bus.publish(
-            "sample", job_id=ctx.job_id, trial_id=trial_id, seq=seq, time_s=sample.time_s,
-            phase=sample.phase, commanded_kpa=_floats(sample.p_cmd_kpa),
+        self.ctx.worker.bus.publish(
+            "sample", job_id=self.ctx.job_id, trial_id=self.trial_id, seq=self.seq,
+            time_s=sample.time_s, phase=sample.phase, commanded_kpa=_floats(sample.p_cmd_kpa),
             measured_pose=None if measured is None else [measured.x_mm, measured.y_mm,
                                                          measured.theta_deg])
-        seq += 1
-        ctx.progress(min(seq / max(steps, 1), 0.99), f"step {seq} of about {steps}")
+        self.seq += 1
+
+    def finish(self, result: Any, **extra_provenance: Any) -> dict[str, Any]:
+        """Record a TrialResult; returns the summary the job reports."""
+        images = int(result.images_used)
+        with self.ctx.db.session() as s:
+            row = trial_store.finish_trial(
+                s, self.trial_id, status="succeeded", finished_at=utc_now(),
+                position_error_mm=float(result.error_mm),
+                orientation_error_deg=_optional_float(result.error_deg),
+                time_to_stable_s=_optional_float(result.time_to_stable_s),
+                images_used=images, clipped_steps=int(result.plan.clipped_steps),
+                **_pose_fields("initial", self.first_pose),
+                **_pose_fields("final", result.final_pose),
+            )
+            if extra_provenance:
+                row.provenance = {**row.provenance, **extra_provenance}
+        summary = {"trial_id": self.trial_id, "position_error_mm": float(result.error_mm),
+                   "orientation_error_deg": _optional_float(result.error_deg),
+                   "time_to_stable_s": _optional_float(result.time_to_stable_s),
+                   "images_used": images}
+        self.ctx.worker.bus.publish("trial", job_id=self.ctx.job_id, status="succeeded",
+                                    **summary)
+        return summary
+
+    def fail(self, error: BaseException) -> None:
+        cancelled = isinstance(error, JobCancelledError | EStopLatchedError) \
+            or self.ctx.cancel.is_set()
+        status = "cancelled" if cancelled else "failed"
+        with self.ctx.db.session() as s:
+            trial_store.finish_trial(s, self.trial_id, status=status, finished_at=utc_now(),
+                                     error=f"{type(error).__name__}: {error}"[:2000],
+                                     **_pose_fields("initial", self.first_pose))
+        self.ctx.worker.bus.publish("trial", trial_id=self.trial_id, job_id=self.ctx.job_id,
+                                    status=status)
+
+
+def _optional_float(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
+def _controller(ctx: JobContext, method: str, model_row: ModelRow) -> Any:
+    return ctx.toolkit.build_controller(method, ctx.registry.load(model_row), ctx.rig.limits,
+                                        control_period_s=ctx.worker.control_period_s)
+
+
+def run_trial_job(ctx: JobContext) -> dict[str, Any]:
+    """One open-loop trial (Algorithm 1); every sample is committed as it arrives."""
+    p = ctx.params
+    model_row = ctx.registry.resolve(p["controller"], p.get("model_id"))
+    controller = _controller(ctx, p["controller"], model_row)
+    t = p["target"]
+    target = ctx.toolkit.make_target(t["x_mm"], t["y_mm"], t.get("theta_deg"))
+    steps = int(p.get("steps") or ctx.worker.control_steps)
+    recorder = TrialRecorder(ctx, model_row, p["controller"], t, steps)
+
+    def on_sample(sample: Any) -> None:
+        recorder.sample(sample)
+        ctx.progress(min(recorder.seq / max(steps, 1), 0.99),
+                     f"step {recorder.seq} of about {steps}")
 
     try:
-        result = kit.run_trial(ctx.rig, controller, target, steps,
-                               imaging_budget=p["imaging_budget"],
-                               stage_offset_mm=p.get("stage_offset_mm"),
-                               on_sample=on_sample, cancel=ctx.cancel)
+        result = ctx.toolkit.run_trial(ctx.rig, controller, target, steps,
+                                       imaging_budget=p["imaging_budget"],
+                                       stage_offset_mm=p.get("stage_offset_mm"),
+                                       on_sample=on_sample, cancel=ctx.cancel)
     except BaseException as e:
-        status = "cancelled" if isinstance(e, JobCancelledError | EStopLatchedError) \
-            or ctx.cancel.is_set() else "failed"
-        with ctx.db.session() as s:
-            trial_store.finish_trial(s, trial_id, status=status, finished_at=utc_now(),
-                                     error=f"{type(e).__name__}: {e}"[:2000],
-                                     **_pose_fields("initial", first_pose[0] if first_pose
-                                                    else None))
-        ctx.worker.bus.publish("trial", trial_id=trial_id, job_id=ctx.job_id, status=status)
+        recorder.fail(e)
         raise
-    images = int(result.images_used)
-    clipped = getattr(result.plan, "clipped_steps", None)
-    with ctx.db.session() as s:
-        trial_store.finish_trial(
-            s, trial_id, status="succeeded", finished_at=utc_now(),
-            position_error_mm=float(result.error_mm),
-            orientation_error_deg=None if result.error_deg is None else float(result.error_deg),
-            time_to_stable_s=None if result.time_to_stable_s is None
-            else float(result.time_to_stable_s),
-            images_used=images, clipped_steps=None if clipped is None else int(clipped),
-            **_pose_fields("initial", first_pose[0] if first_pose else None),
-            **_pose_fields("final", result.final_pose),
-        )
-    summary = {"trial_id": trial_id, "position_error_mm": float(result.error_mm),
-               "orientation_error_deg": None if result.error_deg is None
-               else float(result.error_deg),
-               "time_to_stable_s": result.time_to_stable_s, "images_used": images}
-    ctx.worker.bus.publish("trial", job_id=ctx.job_id, status="succeeded", **summary)
-    return summary
+    return recorder.finish(result)
 
 
 def run_collect_job(ctx: JobContext) -> dict[str, Any]:
@@ -517,32 +585,34 @@ def run_train_job(ctx: JobContext) -> dict[str, Any]:
 
 
 def run_experiment_job(ctx: JobContext) -> dict[str, Any]:
-    """Exp 1 or Exp 2: the experiment script picks targets; each attempt is a stored trial."""
-    runner = ctx.toolkit.run_experiment
-    if runner is None:
-        raise ConfigError("no experiment runner (controllers.experiments) in this build")
+    """Exp 1 or Exp 2 as one job: the experiment script drives the rig, and each attempt
+    it reports becomes a stored trial labelled with the experiment."""
     p = ctx.params
-    experiment = p["experiment"]
-    controllers = p.get("controllers") or list(CONTROLLER_MODEL_KIND)
-    done: list[dict[str, Any]] = []
+    name = p["experiment"]
+    spec = ctx.toolkit.experiments.get(name)
+    if spec is None:
+        raise UnavailableError(f"this build has no {name} runner in controllers.experiments")
+    methods = p.get("controllers") or list(CONTROLLER_MODEL_KIND)
+    rows = {m: ctx.registry.resolve_for_states(m, spec.state_columns) for m in methods}
+    controllers = {m: _controller(ctx, m, row) for m, row in rows.items()}
+    expected = spec.attempts_per_method * len(methods)
+    trial_ids: list[int] = []
 
-    def run_one(controller: str, target_x_mm: float, target_y_mm: float,
-                target_theta_deg: float | None = None, stage_offset_mm: float | None = None,
-                imaging_budget: int = 0) -> dict[str, Any]:
-        if controller not in controllers:
-            raise NotFoundError(f"controller {controller!r} is not part of this run")
-        trial_ctx = JobContext(ctx.job_id, {
-            "controller": controller, "model_id": None, "experiment": experiment,
-            "target": {"x_mm": target_x_mm, "y_mm": target_y_mm,
-                       "theta_deg": target_theta_deg},
-            "imaging_budget": imaging_budget, "stage_offset_mm": stage_offset_mm,
-            "seed": p.get("seed"),
-        }, ctx.operator, ctx.rig, ctx.cancel, ctx.worker)
-        outcome = run_trial_job(trial_ctx)
-        done.append(outcome)
-        return outcome
+    def on_attempt(attempt: Any) -> None:
+        target = {"x_mm": attempt.target.x_mm, "y_mm": attempt.target.y_mm,
+                  "theta_deg": attempt.target.theta_deg}
+        recorder = TrialRecorder(ctx, rows[attempt.method], attempt.method, target,
+                                 len(attempt.result.plan.pressures_kpa), experiment=name)
+        for sample in attempt.result.samples:
+            recorder.sample(sample)
+        recorder.finish(attempt.result, attempt={
+            "target_id": attempt.target_id, "attempt": attempt.attempt,
+            "status": attempt.status, "imaging_budget": attempt.imaging_budget})
+        trial_ids.append(recorder.trial_id)
+        ctx.progress(min(len(trial_ids) / expected, 0.99),
+                     f"{len(trial_ids)} of {expected} attempts")
 
-    report = runner(experiment, session=ctx.rig, run_trial=run_one, controllers=controllers,
-                    seed=p.get("seed", 0), cancel=ctx.cancel)
-    return {"experiment": experiment, "trial_ids": [d["trial_id"] for d in done],
-            "report": to_json(report) if report is not None else None}
+    out_dir = ctx.registry.data_dir / "experiments" / f"{name}-job{ctx.job_id}"
+    outcome = spec.run(ctx.rig, controllers, out_dir, int(p.get("seed") or 0), on_attempt)
+    files = {k: str(v) for k, v in getattr(outcome, "files", {}).items()}
+    return {"experiment": name, "trial_ids": trial_ids, "files": files}

@@ -162,7 +162,8 @@ def plot_errors(path: Path, attempts: Sequence[Attempt], value: str, ylabel: str
         kept = [(p, d) for p, d in zip(positions, data, strict=True) if d]
         if kept:
             box = ax.boxplot([d for _, d in kept], positions=[p for p, _ in kept],
-                             widths=width * 0.9, patch_artist=True, manage_ticks=False)
+                             widths=width * 0.9, patch_artist=True, manage_ticks=False,
+                             medianprops={"color": "k"})
             for patch in box["boxes"]:
                 patch.set_facecolor(f"C{j}")
             ax.plot([], [], color=f"C{j}", lw=6, label=method)

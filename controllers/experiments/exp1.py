@@ -88,7 +88,7 @@ def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir
     outcome = Exp1Outcome(targets, (rest.x_mm, rest.y_mm, rest.theta_deg))
     writer = RecordWriter(out_dir / "trials.jsonl")
     for budget in config.imaging_budgets:
-        for method, controller in controllers.items():
+        for controller in controllers.values():
             for i, target in enumerate(targets, start=1):
                 settle(session, np.zeros(session.n_inputs))
                 item = attempt(session, controller, target, config.steps, experiment="exp1",

@@ -142,6 +142,9 @@ class NeuralKoopman(LiftedLinearModel):
         if net.nonlinear_input == self.input_is_linear:
             raise ConfigError(f"a {self.kind} model needs nonlinear_input="
                               f"{not self.input_is_linear} in its network")
+        if self.input_is_linear and np.any(input_scaler.center != 0):
+            raise ConfigError("LINK keeps u_tilde in kPa, so its input scaler must not shift "
+                              "(use BoxScaler.scale_only)")
         self.net = net
         self.state_scaler = state_scaler
         self.input_scaler = input_scaler

@@ -24,8 +24,8 @@ def test_click_in_the_scene_runs_a_trial_that_the_dashboard_shows(browser, tmp_p
             # centre then comes back as a ray that the server intersects with z = 0 there.
             x_mm, y_mm = console.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
             (client,) = console.state.scene.server.get_clients().values()
-            client.camera.look_at = (float(x_mm), float(y_mm), 0.0)
             client.camera.position = (float(x_mm) - 10.0, float(y_mm) - 30.0, 150.0)
+            client.camera.look_at = (float(x_mm), float(y_mm), 0.0)  # after the position
             page.wait_for_timeout(1500)
             box = page.locator("canvas").first.bounding_box()
             page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)

@@ -175,6 +175,45 @@ def test_plant_is_not_pcc() -> None:
     assert max(tip_errors.values()) > 2.5  # tapered, elongated, stiffened segments are not
 
 
+def _random_walk(plant: SimulatedPlant, seed: int, n: int) -> tuple[np.ndarray, ...]:
+    """The collection protocol at 2 Hz: commanded, measured pressures and the true tip."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+    q, rows = np.zeros(2), []
+    for _ in range(n):
+        q = np.clip(q + rng.choice((-1.0, 1.0), 2) * rng.integers(0, 11, 2), 0.0, 60.0)
+        plant.set_pressure_targets_kpa(q)
+        plant.step(0.5)
+        rows.append((q.copy(), plant.sensor_pressures_kpa(), plant.backbone_mm()[-1]))
+    return tuple(np.array(col) for col in zip(*rows, strict=True))
+
+
+def test_pcc_baseline_fitted_to_the_data_is_several_mm_off() -> None:
+    """The paper's PCC baseline (bend angles quadratic in pressure) on held-out random walks.
+
+    With the commanded pressures it misses pump lag, hysteresis and creep; even with the
+    measured ones, the shape itself (taper, elongation, twist, gravity) is not PCC.
+    """
+    config = load_plant_config(None)
+    geometry = config.geometry
+    ends = [np.array([1.0])] * 5
+
+    def tips(params: np.ndarray, q: np.ndarray) -> np.ndarray:
+        bends = np.stack([params[0] + params[1] * q[:, 0] + params[2] * q[:, 0] ** 2,
+                          params[3] + params[4] * q[:, 1] + params[5] * q[:, 1] ** 2], axis=1)
+        return np.array([pcc_backbone(b, ends, geometry)[-1] for b in bends])
+
+    train = _random_walk(SimulatedPlant(config, 0), seed=1, n=300)
+    test = _random_walk(SimulatedPlant(config, 0), seed=2, n=200)
+    errors = {}
+    for which, column in (("commanded", 0), ("measured", 1)):
+        fit = least_squares(lambda p, c=column: (tips(p, train[c]) - train[2]).ravel(),
+                            np.array([0.0, 0.01, 0.0, 0.0, -0.01, 0.0]))
+        miss = np.linalg.norm(tips(fit.x, test[column]) - test[2], axis=1)
+        errors[which] = (float(np.sqrt(np.mean(miss**2))), float(miss.max()))
+    assert errors["commanded"][0] > 4.0, errors
+    assert errors["measured"][0] > 1.5 and errors["measured"][1] > 4.0, errors
+
+
 def test_same_seed_is_bit_identical_and_different_seed_differs() -> None:
     config = load_plant_config(None)
     seed = np.random.SeedSequence(42)

@@ -269,14 +269,13 @@ class FakeToolkit:
                        run_experiment=run_experiment)
 
 
-def test_settings(tmp_path: Path, **overrides: Any) -> Settings:
+def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
     values: dict[str, Any] = dict(data_dir=tmp_path / "data", scene_enabled=False,
                                   bootstrap="off", stream_interval_s=0.05, trial_steps=4)
     values.update(overrides)
     return Settings(**values)
 
 
-test_settings.__test__ = False  # a helper, not a test
 
 
 @dataclass
@@ -327,7 +326,7 @@ def running_console(tmp_path: Path, fakes: FakeToolkit | None = None,
                     ) -> Iterator[Console]:
     session = FakeSession()
     fakes = fakes or FakeToolkit()
-    settings = test_settings(tmp_path, **overrides)
+    settings = make_settings(tmp_path, **overrides)
     app = create_app(settings, open_rig=lambda _config: session,
                      toolkit=fakes.toolkit(run_experiment))
     headers = {"Authorization": f"Bearer {TOKEN}"} if settings.api_token else {}

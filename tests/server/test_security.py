@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import TOKEN, running_console, test_settings
+from conftest import TOKEN, make_settings, running_console
 
 from hardware.errors import ConfigError
 from server.app import create_app
@@ -23,7 +23,7 @@ MUTATING = [
 
 
 def test_defaults_bind_loopback_without_a_token(tmp_path):
-    settings = test_settings(tmp_path)
+    settings = make_settings(tmp_path)
     assert settings.host == "127.0.0.1" and settings.is_loopback
     assert settings.api_token is None and not settings.token_required
     assert is_loopback_host("::1") and is_loopback_host("localhost")
@@ -32,11 +32,11 @@ def test_defaults_bind_loopback_without_a_token(tmp_path):
 
 def test_serving_beyond_loopback_needs_a_strong_token(tmp_path):
     with pytest.raises(ConfigError, match="CATHETER_API_TOKEN"):
-        create_app(test_settings(tmp_path, host="0.0.0.0"))
+        create_app(make_settings(tmp_path, host="0.0.0.0"))
     with pytest.raises(ConfigError, match="at least 16"):
-        create_app(test_settings(tmp_path, host="0.0.0.0", api_token="short"))
+        create_app(make_settings(tmp_path, host="0.0.0.0", api_token="short"))
     with pytest.raises(ConfigError, match="required always"):
-        create_app(test_settings(tmp_path, require_token_always=True))
+        create_app(make_settings(tmp_path, require_token_always=True))
 
 
 @pytest.mark.parametrize("overrides", [{"host": "0.0.0.0"}, {"require_token_always": True}])
