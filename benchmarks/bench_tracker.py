@@ -16,9 +16,9 @@ import time
 import cv2
 import numpy as np
 
+from hardware.bench import plant_tracking_errors
 from hardware.camera import MarkerTracker
-from hardware.camera.simulated import SimulatedCamera, planar_backbone_mm
-from hardware.plant import SimulatedPlant, load_plant_config
+from hardware.camera.simulated import SimulatedCamera, backbone_tip_pose, planar_backbone_mm
 from hardware.pose import Pose
 
 N_FRAMES = 300
@@ -62,11 +62,9 @@ def main() -> None:
         for i, phase in enumerate(("render", "track", "naive")):
             wall_s[phase].append(stamps[i + 1][0] - stamps[i][0])
             cpu_s[phase].append(stamps[i + 1][1] - stamps[i][1])
-        d = backbone[-1] - backbone[-2]
-        truth = Pose(float(backbone[-1, 0]), float(backbone[-1, 1]),
-                     math.degrees(math.atan2(d[1], d[0])))
+        truth = backbone_tip_pose(backbone)
         error_mm.append(pose.position_error_mm(truth))
-        error_deg.append(abs((pose.theta_deg - truth.theta_deg + 180.0) % 360.0 - 180.0))
+        error_deg.append(pose.orientation_error_deg(truth))
         disagree_mm.append(pose.position_error_mm(naive))
 
     # Wall time shows what the collection waits for; CPU time (all threads) is steadier on a
@@ -89,28 +87,10 @@ def main() -> None:
           "(bound: mean <= 0.3)")
     print(f"theta error: mean {np.mean(error_deg):.2f} deg, max {np.max(error_deg):.2f} deg "
           "(bound: mean <= 1)")
-    plant_mm, plant_deg = plant_accuracy(tracker)
+    plant_mm, plant_deg = plant_tracking_errors(N_PLANT_POSES, seed=7)
     print(f"plant poses ({N_PLANT_POSES}, random pressures and stage): tip error mean "
           f"{np.mean(plant_mm):.3f} mm, max {np.max(plant_mm):.3f} mm; theta error mean "
           f"{np.mean(plant_deg):.2f} deg, max {np.max(plant_deg):.2f} deg")
-
-
-def plant_accuracy(tracker: MarkerTracker) -> tuple[list[float], list[float]]:
-    """Tracker error against the plant's own tip pose over random pressures and stage."""
-    seed_plant, seed_camera, seed_inputs = np.random.SeedSequence(7).spawn(3)
-    plant = SimulatedPlant(load_plant_config(None), seed_plant)
-    camera = SimulatedCamera(plant.backbone_mm, seed=seed_camera)
-    rng = np.random.default_rng(seed_inputs)
-    error_mm, error_deg = [], []
-    for _ in range(N_PLANT_POSES):
-        plant.set_pressure_targets_kpa(rng.uniform(0.0, 60.0, 2))
-        plant.set_stage_carriage_mm(float(rng.uniform(-5.0, 40.0)))
-        plant.step(3.0)
-        truth = plant.tip_pose()
-        pose = tracker.track(camera.read())
-        error_mm.append(pose.position_error_mm(truth))
-        error_deg.append(abs((pose.theta_deg - truth.theta_deg + 180.0) % 360.0 - 180.0))
-    return error_mm, error_deg
 
 
 if __name__ == "__main__":

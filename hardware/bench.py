@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hardware.camera import CameraCalibration
+from hardware.camera import CameraCalibration, MarkerTracker
 from hardware.camera.simulated import SimCameraConfig, SimulatedCamera
 from hardware.firmware import FirmwareEmulator
 from hardware.plant import PlantConfig, SimulatedPlant, load_plant_config
@@ -66,3 +66,26 @@ class SimulatedBench:
 
     def close(self) -> None:
         self.firmware.stop()
+
+
+def plant_tracking_errors(n_poses: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Tracker error (mm, deg) against the plant's true tip pose at random pressures and stage.
+
+    The acceptance check of the camera (mean at most 0.3 mm and 1 deg), shared by its test
+    and its benchmark.
+    """
+    seed_plant, seed_camera, seed_inputs = np.random.SeedSequence(seed).spawn(3)
+    plant = SimulatedPlant(load_plant_config(None), seed_plant)
+    camera = SimulatedCamera(plant.backbone_mm, seed=seed_camera)
+    tracker = MarkerTracker(camera.calibrate())
+    rng = np.random.default_rng(seed_inputs)
+    errors = []
+    for _ in range(n_poses):
+        plant.set_pressure_targets_kpa(rng.uniform(0.0, 60.0, 2))
+        plant.set_stage_carriage_mm(float(rng.uniform(-5.0, 40.0)))
+        plant.step(3.0)
+        truth = plant.tip_pose()
+        pose = tracker.track(camera.read())
+        errors.append((pose.position_error_mm(truth), pose.orientation_error_deg(truth)))
+    error_mm, error_deg = np.array(errors).T
+    return error_mm, error_deg

@@ -50,7 +50,12 @@ class Pose:
         return math.hypot(self.x_mm - other.x_mm, self.y_mm - other.y_mm)
 
     def orientation_error_deg(self, other: Pose) -> float:
-        return abs(self.theta_deg - other.theta_deg)
+        return abs(angle_difference_deg(self.theta_deg, other.theta_deg))
+
+
+def angle_difference_deg(a_deg: float, b_deg: float) -> float:
+    """a - b wrapped into [-180, 180), so headings either side of the wrap compare correctly."""
+    return (a_deg - b_deg + 180.0) % 360.0 - 180.0
 
 
 class PoseValueError(ConsoleError, ValueError):

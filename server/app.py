@@ -73,6 +73,7 @@ class ConsoleState:
         self.worker = worker
         self.bus = bus
         self.scene: Any = None
+        self._last_outcome: TrialOutcome | None = None
 
     # ----------------------------------------------------------------- submissions
     def submit_trial(self, request: JobCreate, operator: str) -> int:
@@ -102,10 +103,14 @@ class ConsoleState:
                                   operator)
 
     def submit_experiment(self, request: ExperimentCreate, operator: str) -> int:
-        if self.worker.toolkit.run_experiment is None:
+        """Check the runner and every controller's model now, then queue the experiment."""
+        spec = self.worker.toolkit.experiments.get(request.experiment)
+        if spec is None:
             raise UnavailableError(
-                "experiments need controllers.experiments.run_experiment, which this build "
-                "does not have; run single trials instead")
+                f"this build has no {request.experiment} runner in controllers.experiments; "
+                "run single trials instead")
+        for controller in request.controllers or CONTROLLER_MODEL_KIND:
+            self.registry.resolve_for_states(controller, spec.state_columns)
         return self.worker.submit("experiment", request.model_dump(mode="json"), operator)
 
     def delete_model(self, model_id: int) -> None:
@@ -188,18 +193,23 @@ class ConsoleState:
         )
 
     def last_trial_result(self) -> TrialOutcome | None:
+        """The newest finished trial; rebuilt only when another one finished (the scene
+        asks several times a second)."""
         with self.db.session() as s:
-            rows, _ = trial_store.list_trials(s, trial_store.TrialFilter(), limit=20)
-            row = next((r for r in rows if r.status != "running"), None)
+            row = trial_store.latest_finished(s)
             if row is None:
                 return None
+            cached = self._last_outcome
+            if cached is not None and cached.trial_id == row.id \
+                    and cached.status == row.status:
+                return cached
             full = trial_store.get_trial(s, row.id, with_samples=True)
             predicted = [(x.predicted_x_mm, x.predicted_y_mm) for x in full.samples
                          if x.predicted_x_mm is not None and x.predicted_y_mm is not None]
         final = None
         if row.final_x_mm is not None and row.final_y_mm is not None:
             final = Pose(row.final_x_mm, row.final_y_mm, row.final_theta_deg or 0.0)
-        return TrialOutcome(
+        self._last_outcome = TrialOutcome(
             trial_id=row.id, job_id=row.job_id, status=row.status, controller=row.controller,
             model_id=row.model_id,
             target=TargetPose(row.target_x_mm, row.target_y_mm, row.target_theta_deg),
@@ -208,6 +218,7 @@ class ConsoleState:
             time_to_stable_s=row.time_to_stable_s,
             predicted_states=np.array(predicted) if predicted else None,
         )
+        return self._last_outcome
 
 
 def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,

@@ -137,6 +137,7 @@ class ModelRegistry:
     def __init__(self, db: Database, data_dir: Path, load_model: ModelLoader,
                  save_model: ModelSaver) -> None:
         self.db = db
+        self.data_dir = Path(data_dir)
         self.datasets_dir = Path(data_dir) / "datasets"
         self.models_dir = Path(data_dir) / "models"
         self._load_model = load_model
@@ -240,12 +241,17 @@ class ModelRegistry:
             shutil.rmtree(folder)
         return row
 
-    def resolve(self, controller: str, model_id: int | None) -> ModelRow:
-        """The model a trial with `controller` uses: `model_id`, or its kind's active one."""
+    @staticmethod
+    def resolve_kind(controller: str) -> str:
         kind = CONTROLLER_MODEL_KIND.get(controller)
         if kind is None:
             raise ConfigError(f"unknown controller {controller!r}; "
                               f"known: {', '.join(CONTROLLER_MODEL_KIND)}")
+        return kind
+
+    def resolve(self, controller: str, model_id: int | None) -> ModelRow:
+        """The model a trial with `controller` uses: `model_id`, or its kind's active one."""
+        kind = self.resolve_kind(controller)
         if model_id is None:
             with self.db.session() as s:
                 row = catalog.active_model(s, kind)
@@ -258,6 +264,19 @@ class ModelRegistry:
             raise ConfigError(f"controller {controller} needs a {kind} model; model "
                               f"{model_id} is {row.kind}")
         return row
+
+    def resolve_for_states(self, controller: str, state_columns: tuple[str, ...]) -> ModelRow:
+        """The model `controller` uses in an experiment whose models have `state_columns`:
+        its kind's active model if that one fits, else the newest that does."""
+        kind = self.resolve_kind(controller)
+        fitting = [m for m in self.list_models(kind)
+                   if tuple(m.state_columns) == tuple(state_columns)]
+        if not fitting:
+            raise NotFoundError(
+                f"no {kind} model with states {', '.join(state_columns)} for controller "
+                f"{controller}; train one (position_only for x_mm, y_mm)")
+        active = [m for m in fitting if m.is_active]
+        return (active or fitting)[-1]
 
     def load(self, row: ModelRow) -> Any:
         """The model object of `row`, loaded once and cached."""

@@ -32,8 +32,7 @@ from hardware.version import software_version
 from server.db import jobs as job_store
 from server.db import trials as trial_store
 from server.db.engine import Database
-from server.db.tables import utc_now
-from server.db.tables import ModelRow
+from server.db.tables import ModelRow, utc_now
 from server.errors import ConflictError, JobCancelledError, UnavailableError
 from server.events import EventBus
 from server.guard import GuardedRig, SnapshotHolder

@@ -2,5 +2,7 @@
 
 from controllers.experiments.common import Attempt
 from controllers.experiments.exp1 import Exp1Config, Exp1Outcome, run_exp1
+from controllers.experiments.exp2 import Exp2Config, Exp2Outcome, intermediate_pose, run_exp2
 
-__all__ = ["Attempt", "Exp1Config", "Exp1Outcome", "run_exp1"]
+__all__ = ["Attempt", "Exp1Config", "Exp1Outcome", "Exp2Config", "Exp2Outcome",
+           "intermediate_pose", "run_exp1", "run_exp2"]

@@ -78,6 +78,30 @@ def chain_forward(theta: np.ndarray, length: np.ndarray,
     return p, phi, ends, frames
 
 
+def joint_jacobian(theta: np.ndarray, length: np.ndarray,
+                   straights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """d(x_mm, y_mm, theta_deg) w.r.t. theta_i, l_i and h_j: (.., 3, m), (.., 3, m), (.., 3, m+1).
+
+    Turning arc i swings everything beyond its end about that end point and reshapes the
+    arc; lengthening it or a straight moves the tip along the local direction.
+    """
+    tip, _, ends, frames = chain_forward(theta, length, straights)
+    s, c, ds, dc = _arc_terms(theta)
+    beyond = tip[..., None, :] - ends  # (.., m, 2)
+    d_pos_theta = (_rot(frames, length[..., None] * np.stack([ds, dc], axis=-1))
+                   + np.stack([-beyond[..., 1], beyond[..., 0]], axis=-1))
+    d_pos_length = _rot(frames, np.stack([s, c], axis=-1))
+    headings = np.concatenate([np.zeros(theta.shape[:-1] + (1,)), frames + theta], axis=-1)
+    d_pos_straight = np.stack([np.cos(headings), np.sin(headings)], axis=-1)
+    deg = np.full(theta.shape, np.degrees(1.0))
+    d_theta = np.concatenate([np.swapaxes(d_pos_theta, -1, -2), deg[..., None, :]], axis=-2)
+    d_length = np.concatenate([np.swapaxes(d_pos_length, -1, -2),
+                               np.zeros_like(deg)[..., None, :]], axis=-2)
+    d_straight = np.concatenate([np.swapaxes(d_pos_straight, -1, -2),
+                                 np.zeros(headings.shape)[..., None, :]], axis=-2)
+    return d_theta, d_length, d_straight
+
+
 class PCCModel:
     """Dual- (or m-) segment PCC model with polynomial pressure maps; see the module doc."""
 
@@ -142,6 +166,20 @@ class PCCModel:
         def residual(params: np.ndarray) -> np.ndarray:
             return ((self._state(q, stage, params) - x_next) / spread).ravel()
 
+        qs = q / PRESSURE_SCALE_KPA
+        powers = np.stack([np.ones_like(qs), qs, qs**2], axis=-1)  # (S, m, 3)
+
+        def jac(params: np.ndarray) -> np.ndarray:
+            theta, length = self._joints(q, params)
+            d_theta, d_length, d_straight = joint_jacobian(theta, length, self._unpack(params)[2])
+            idx = self._state_index
+            # d state / d coefficient j of chamber i = d state / d joint_i * qs_i^j.
+            blocks = [(d_theta[:, idx, :, None] * powers[:, None]).reshape(len(q), len(idx), -1),
+                      (d_length[:, idx, :, None] * powers[:, None]).reshape(len(q), len(idx), -1),
+                      d_straight[:, idx]]
+            full = np.concatenate(blocks, axis=-1) / spread[None, :, None]
+            return full.reshape(-1, full.shape[-1])
+
         m = self.n_input_
         best = None
         # The bending direction of each chamber is unknown: start from both signs of each.
@@ -157,7 +195,7 @@ class PCCModel:
             upper[6 * m:] = 10 * self.arc_length_mm
             lower[3 * m: 6 * m: 3] = 0.1 * self.arc_length_mm
             upper[3 * m: 6 * m: 3] = 10 * self.arc_length_mm
-            sol = least_squares(residual, p0, bounds=(lower, upper), x_scale="jac",
+            sol = least_squares(residual, p0, jac=jac, bounds=(lower, upper), x_scale="jac",
                                 max_nfev=MAX_NFEV)
             if best is None or sol.cost < best.cost:
                 best = sol
@@ -205,22 +243,11 @@ class PCCModel:
         q = as_features(np.ravel(q_kpa), self.n_input_, "q_kpa")
         theta_c, length_c, straights = self._unpack(self.params_)
         theta, length = self._joints(q, self.params_)
-        tip, _, ends, frames = chain_forward(theta, length, straights)
-        _, _, ds, dc = _arc_terms(theta)
-        s, c, _, _ = _arc_terms(theta)
+        d_theta, d_length, _ = joint_jacobian(theta, length, straights)
         qs = q / PRESSURE_SCALE_KPA
         dtheta_dq = (theta_c[:, 1] + 2 * theta_c[:, 2] * qs) / PRESSURE_SCALE_KPA
         dlength_dq = (length_c[:, 1] + 2 * length_c[:, 2] * qs) / PRESSURE_SCALE_KPA
-        J = np.zeros((3, self.n_input_))
-        for i in range(self.n_input_):
-            # Turning arc i swings everything after its end about that end point, and
-            # reshapes the arc itself.
-            beyond = tip - ends[i]
-            d_pos_theta = (_rot(frames[i], length[i] * np.array([ds[i], dc[i]]))
-                           + np.array([-beyond[1], beyond[0]]))
-            d_pos_length = _rot(frames[i], np.array([s[i], c[i]]))
-            J[:2, i] = d_pos_theta * dtheta_dq[i] + d_pos_length * dlength_dq[i]
-            J[2, i] = np.degrees(dtheta_dq[i])
+        J = d_theta * dtheta_dq + d_length * dlength_dq
         return J[self._state_index]
 
     def rollout(self, X0: np.ndarray, U: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ table. Only ``hardware.bench`` (and tests) import this module.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from collections.abc import Callable, Sequence
 from typing import Annotated
@@ -23,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hardware.camera.calibration import BoardSpec, CameraCalibration, calibrate_from_board
 from hardware.errors import ConsoleError, DeviceConnectionError
+from hardware.pose import Pose
 
 log = logging.getLogger(__name__)
 
@@ -332,6 +334,13 @@ class SimulatedCamera:
             cv2.fillPoly(canvas, [outlines[start:end]], colour, cv2.LINE_AA, _SHIFT)
             start = end
         return np.concatenate([outlines.min(axis=0), outlines.max(axis=0)]) / _ONE
+
+
+def backbone_tip_pose(backbone_mm: np.ndarray) -> Pose:
+    """The true tip pose of a rendered shape: its last point and its last segment's heading."""
+    d = backbone_mm[-1] - backbone_mm[-2]
+    return Pose(float(backbone_mm[-1, 0]), float(backbone_mm[-1, 1]),
+                math.degrees(math.atan2(d[1], d[0])))
 
 
 def planar_backbone_mm(

@@ -81,3 +81,9 @@ def finished_trials(session: Session, where: TrialFilter) -> list[TrialRow]:
     """Trials that reached a final pose (what the summary tables aggregate), oldest first."""
     query = where.apply(select(TrialRow)).where(TrialRow.position_error_mm.is_not(None))
     return list(session.scalars(query.order_by(TrialRow.id)))
+
+
+def latest_finished(session: Session) -> TrialRow | None:
+    """The newest trial that is no longer running."""
+    query = select(TrialRow).where(TrialRow.status != "running").order_by(TrialRow.id.desc())
+    return session.scalar(query.limit(1))

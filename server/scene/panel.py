@@ -71,7 +71,8 @@ def status_markdown(state: SceneState, target: TargetPose | None) -> str:
         err = math.hypot(p.x_mm - target.x_mm, p.y_mm - target.y_mm)
         text = f"Error to target: {err:.1f} mm"
         if target.theta_deg is not None:
-            text += f", {abs(p.theta_deg - target.theta_deg):.1f} deg"
+            dtheta = (p.theta_deg - target.theta_deg + 180.0) % 360.0 - 180.0
+            text += f", {abs(dtheta):.1f} deg"
         lines.append(text)
     job = state.active_job
     if job is not None:

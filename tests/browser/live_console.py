@@ -2,7 +2,8 @@
 fake rig and toolkit (tests/server/conftest.py), for chromium to drive.
 
 The server's fakes are loaded from their file under their own module name, so that they do
-not collide with this folder's conftest; the browser test and tools/screenshots share this.
+not collide with this folder's conftest. It needs FakeSession, FakeToolkit and
+make_settings from there; the browser test and take_screenshots.py share it.
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ class LiveConsole:
 @contextmanager
 def live_console(tmp_path: Path, **overrides: Any) -> Iterator[LiveConsole]:
     fakes = server_fakes()
-    settings = fakes.test_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
+    settings = fakes.make_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
     session = fakes.FakeSession()
     app = create_app(settings, open_rig=lambda _config: session,
                      toolkit=fakes.FakeToolkit().toolkit())

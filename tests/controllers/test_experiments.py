@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from controllers.control import build_controller
-from controllers.experiments import Exp1Config, run_exp1
+from controllers.experiments import Exp1Config, Exp2Config, run_exp1, run_exp2
 from controllers.training import train_model
 from hardware.collect import CollectionProtocol, collect_dataset
 from hardware.errors import ConfigError
@@ -27,12 +27,20 @@ def bench_and_models():
             model, _ = train_model(method, dataset, state_columns=("x_mm", "y_mm"))
             controllers[method] = build_controller(method, model, session.limits,
                                                    session.config.control_period_s)
-        yield session, controllers
+        session.home_stage()
+        while session.stage_moving():
+            session.wait_s(session.config.control_period_s)
+        pose_controllers = {}
+        for method in ("ssm", "pcc"):
+            model, _ = train_model(method, dataset)
+            pose_controllers[method] = build_controller(method, model, session.limits,
+                                                        session.config.control_period_s)
+        yield session, controllers, pose_controllers
 
 
 @pytest.mark.slow
 def test_a_short_exp1_runs_and_writes_its_report(bench_and_models, tmp_path: Path) -> None:
-    session, controllers = bench_and_models
+    session, controllers, _ = bench_and_models
     out = run_exp1(session, controllers, tmp_path, Exp1Config(n_targets=2, steps=15))
     assert len(out.targets) == 2 and len(out.attempts) == 4
     for a in out.attempts:
@@ -56,7 +64,28 @@ def test_a_short_exp1_runs_and_writes_its_report(bench_and_models, tmp_path: Pat
 
 
 def test_exp1_refuses_pose_models(bench_and_models, tmp_path: Path) -> None:
-    session, controllers = bench_and_models
+    session, controllers, _ = bench_and_models
     pose_model = type("PoseController", (), {"n_state": 3})()
     with pytest.raises(ConfigError, match="2-D position models"):
         run_exp1(session, {"ssm": pose_model}, tmp_path, Exp1Config(n_targets=1))
+
+
+@pytest.mark.slow
+def test_a_short_exp2_uses_the_stage_to_reach_the_wall(bench_and_models, tmp_path: Path) -> None:
+    session, _, pose_controllers = bench_and_models
+    home = session.stage_mm()
+    out = run_exp2(session, pose_controllers, tmp_path,
+                   Exp2Config(attempts=2, steps=15, target_ids=(3,)))
+    assert [(a.method, a.target_id, a.attempt) for a in out.attempts] == [
+        ("ssm", 3, 1), ("ssm", 3, 2), ("pcc", 3, 1), ("pcc", 3, 2)]
+    for a in out.attempts:
+        offset = a.extra["stage_offset_mm"]
+        assert offset == pytest.approx(a.target.x_mm - a.aimed_at.x_mm)
+        assert offset > 5.0  # the wall lies beyond the bending workspace
+        assert a.result.final_pose.x_mm > a.aimed_at.x_mm + 0.5 * offset
+        assert a.result.error_deg is not None and a.result.time_to_stable_s is not None
+    assert session.stage_mm() == pytest.approx(home, abs=0.05)
+    report = (tmp_path / "report.md").read_text()
+    assert "## Table II" in report and "| ssm | 2 |" in report and "| pcc | 2 |" in report
+    for png in ("position_errors.png", "orientation_errors.png", "positions.png"):
+        assert (tmp_path / png).exists()

@@ -19,23 +19,12 @@ from hardware.camera.simulated import (
     BackboneError,
     SimCameraConfig,
     SimulatedCamera,
+    backbone_tip_pose,
     planar_backbone_mm,
 )
 from hardware.errors import MarkerNotFoundError
-from hardware.pose import Pose
 
 N_SHAPES = 80
-
-
-def true_pose(backbone_mm: np.ndarray) -> Pose:
-    """The rendered tip pose: last point, heading of the last segment."""
-    d = backbone_mm[-1] - backbone_mm[-2]
-    return Pose(float(backbone_mm[-1, 0]), float(backbone_mm[-1, 1]),
-                math.degrees(math.atan2(d[1], d[0])))
-
-
-def angle_error_deg(a_deg: float, b_deg: float) -> float:
-    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
 
 
 def random_shapes(n: int, seed: int) -> list[tuple[float, np.ndarray]]:
@@ -65,10 +54,10 @@ def tracker(camera: SimulatedCamera) -> MarkerTracker:
 def test_tip_pose_accuracy_over_random_shapes(camera, tracker):
     position_mm, theta_deg = [], []
     for _, backbone in random_shapes(N_SHAPES, seed=3):
-        truth = true_pose(backbone)
+        truth = backbone_tip_pose(backbone)
         pose = tracker.track(camera.render(backbone))
         position_mm.append(pose.position_error_mm(truth))
-        theta_deg.append(angle_error_deg(pose.theta_deg, truth.theta_deg))
+        theta_deg.append(pose.orientation_error_deg(truth))
     # The issue's bounds (the paper's measurement error); max bounds catch rare outliers.
     assert np.mean(position_mm) <= 0.3
     assert np.mean(theta_deg) <= 1.0
@@ -92,7 +81,7 @@ def test_straight_catheter_points_along_x(camera, tracker):
 def test_tip_pointing_backwards_is_still_measured(camera, tracker):
     backbone = planar_backbone_mm(20.0, (90.0, 80.0))  # heading 170 degrees
     pose = tracker.track(camera.render(backbone))
-    assert angle_error_deg(pose.theta_deg, true_pose(backbone).theta_deg) < 1.5
+    assert pose.orientation_error_deg(backbone_tip_pose(backbone)) < 1.5
 
 
 @pytest.mark.parametrize("marker", ["tip", "near_tip", "base"])
@@ -123,7 +112,7 @@ def test_at_the_frame_edge_a_pose_is_accurate_or_refused(camera, tracker):
         except MarkerNotVisibleError as e:
             outcomes.append(str(e))
             continue
-        assert pose.position_error_mm(true_pose(backbone)) < 0.3
+        assert pose.position_error_mm(backbone_tip_pose(backbone)) < 0.3
         outcomes.append("tracked")
     assert "tracked" in outcomes
     assert "marker 'tip' is cut off by the edge of the frame" in outcomes
@@ -155,7 +144,7 @@ def test_read_renders_the_provider_shape_and_close_stops_it(tracker):
     backbone = planar_backbone_mm(5.0, (-40.0, 10.0))
     with SimulatedCamera(lambda: backbone, seed=2) as source:
         pose = tracker.track(source.read())
-        assert pose.position_error_mm(true_pose(backbone)) < 0.3
+        assert pose.position_error_mm(backbone_tip_pose(backbone)) < 0.3
     with pytest.raises(ConnectionError, match="closed"):
         source.read()
 

@@ -27,7 +27,7 @@ from hardware.pose import Pose
 from hardware.session import RigStatus
 from server.app import create_app
 from server.settings import Settings
-from server.worker import Toolkit
+from server.worker import ExperimentSpec, Toolkit
 
 WAIT_S = 15.0
 TOKEN = "s3cret-token-for-tests"
@@ -169,7 +169,8 @@ class FakeProgress:
 
 @dataclass(frozen=True)
 class FakePlan:
-    clipped_steps: int
+    pressures_kpa: np.ndarray
+    clipped_steps: int = 0
 
 
 @dataclass(frozen=True)
@@ -237,7 +238,8 @@ class FakeToolkit:
         err_deg = None if target.theta_deg is None else abs(pose.theta_deg - target.theta_deg)
         return FakeResult(target, pose, float(np.hypot(pose.x_mm - target.x_mm,
                                                        pose.y_mm - target.y_mm)),
-                          err_deg, 0.5 * steps, samples, FakePlan(clipped_steps=0),
+                          err_deg, 0.5 * steps, samples,
+                          FakePlan(np.outer(np.arange(1, steps + 1) / steps, final)),
                           images_used=min(imaging_budget, steps - 1))
 
     def train_model(self, kind, dataset, preset="fast", seed=0, state_columns=None,
@@ -262,11 +264,11 @@ class FakeToolkit:
         data = json.loads((Path(folder) / "model.json").read_text())
         return FakeModel(data["kind"], tuple(data["state_columns"]))
 
-    def toolkit(self, run_experiment: Callable | None = None) -> Toolkit:
+    def toolkit(self, experiments: dict[str, ExperimentSpec] | None = None) -> Toolkit:
         return Toolkit(train_model=self.train_model, save_model=self.save_model,
                        load_model=self.load_model, build_controller=FakeController,
                        make_target=FakeTarget, run_trial=self.run_trial,
-                       run_experiment=run_experiment)
+                       experiments=experiments or {})
 
 
 def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
@@ -322,13 +324,13 @@ class Console:
 
 @contextmanager
 def running_console(tmp_path: Path, fakes: FakeToolkit | None = None,
-                    run_experiment: Callable | None = None, **overrides: Any
+                    experiments: dict[str, ExperimentSpec] | None = None, **overrides: Any
                     ) -> Iterator[Console]:
     session = FakeSession()
     fakes = fakes or FakeToolkit()
     settings = make_settings(tmp_path, **overrides)
     app = create_app(settings, open_rig=lambda _config: session,
-                     toolkit=fakes.toolkit(run_experiment))
+                     toolkit=fakes.toolkit(experiments))
     headers = {"Authorization": f"Bearer {TOKEN}"} if settings.api_token else {}
     with TestClient(app) as client:
         yield Console(client, session, fakes, headers)

@@ -7,13 +7,17 @@ import io
 import math
 import socket
 import threading
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
+from conftest import FakeTarget, running_console
 
 from controllers.metrics_tables import table1_row
 from hardware.dataset import CSV_NAME
+from server.worker import ExperimentSpec
 
 API = "/api/v1"
 
@@ -52,8 +56,6 @@ def test_openapi_docs_and_dashboard_redirect(console_app):
 
 
 def test_dashboard_is_served_from_the_static_folder(tmp_path):
-    from conftest import running_console
-
     static = tmp_path / "static"
     static.mkdir()
     (static / "index.html").write_text("<h1>trials</h1>")
@@ -246,34 +248,56 @@ def test_summary_tables_match_the_shared_aggregates(ready):
 def test_experiments_are_503_without_a_runner(ready):
     console, _, _ = ready
     r = console.post(f"{API}/experiments", json={"experiment": "exp1"})
-    assert r.status_code == 503 and "controllers.experiments" in r.json()["detail"]
+    assert r.status_code == 503 and "no exp1 runner" in r.json()["detail"]
     bad = console.post(f"{API}/experiments", json={"experiment": "exp3"})
     assert bad.status_code == 422
 
 
-def test_an_experiment_runs_as_one_job_of_labelled_trials(tmp_path):
-    from conftest import running_console
+@dataclass
+class FakeAttempt:
+    method: str
+    target: FakeTarget
+    target_id: int
+    attempt: int
+    status: str
+    imaging_budget: int
+    result: object
 
+
+def test_an_experiment_runs_as_one_job_of_labelled_trials(tmp_path):
     calls = []
 
-    def fake_experiment(name, *, session, run_trial, controllers, seed, cancel):
-        calls.append((name, tuple(controllers), seed))
-        for controller in controllers:
-            run_trial(controller, target["x_mm"], target["y_mm"])
-        return {"table": "I", "n": len(controllers)}
+    def fake_exp1(session, controllers, out_dir, seed, on_attempt):
+        calls.append((sorted(controllers), seed))
+        for i, (method, controller) in enumerate(controllers.items(), start=1):
+            target = FakeTarget(**inside(console))
+            result = console.fakes.run_trial(session, controller, target, 3,
+                                             on_sample=lambda _s: None)
+            on_attempt(FakeAttempt(method, target, i, 1, "ok", 0, result))
+        return SimpleNamespace(files={"report": out_dir / "report.md"})
 
-    with running_console(tmp_path, run_experiment=fake_experiment) as console:
-        console.train(console.collect())
-        target = inside(console)
+    spec = ExperimentSpec(("x_mm", "y_mm"), 1, fake_exp1)
+    with running_console(tmp_path, experiments={"exp1": spec}) as console:
+        dataset_id = console.collect()
+        console.train(dataset_id)  # full pose: not for Exp 1
+        r = console.post(f"{API}/experiments", json={"experiment": "exp1",
+                                                     "controllers": ["ssm"]})
+        assert r.status_code == 404 and "position_only" in r.json()["detail"]
+        r = console.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": "ssm",
+                                                      "position_only": True})
+        assert console.wait_job(r.json()["id"])["state"] == "succeeded"
         r = console.post(f"{API}/experiments",
                          json={"experiment": "exp1", "controllers": ["ssm"], "seed": 3})
         assert r.status_code == 202
         job = console.wait_job(r.json()["id"])
         assert job["state"] == "succeeded", job
-        assert calls == [("exp1", ("ssm",), 3)]
-        assert job["result"]["report"] == {"table": "I", "n": 1}
+        assert calls == [(["ssm"], 3)]
+        assert job["result"]["files"]["report"].endswith("report.md")
         trials = console.client.get(f"{API}/trials", params={"experiment": "exp1"}).json()
         assert trials["total"] == 1 and trials["items"][0]["id"] == job["result"]["trial_ids"][0]
+        detail = console.client.get(f"{API}/trials/{trials['items'][0]['id']}").json()
+        assert detail["model_id"] == 2 and len(detail["samples"]) == 3 + 2
+        assert detail["provenance"]["attempt"]["status"] == "ok"
         table = console.client.get(f"{API}/summary/table1").json()
         assert [row["controller"] for row in table] == ["ssm"]
 
@@ -288,8 +312,6 @@ def test_stream_sends_state_and_job_events(ready):
 
 
 def test_restart_keeps_the_store_and_fails_jobs_left_open(tmp_path):
-    from conftest import running_console
-
     with running_console(tmp_path) as console:
         dataset_id = console.collect()
         with console.state.db.session() as s:
@@ -303,8 +325,6 @@ def test_restart_keeps_the_store_and_fails_jobs_left_open(tmp_path):
 
 
 def test_the_scene_starts_with_the_app_on_loopback(tmp_path):
-    from conftest import running_console
-
     with running_console(tmp_path, scene_enabled=True, viser_port=0) as console:
         url = console.client.get(f"{API}/health").json()["scene_url"]
         assert url.startswith("http://127.0.0.1:")
