@@ -110,9 +110,11 @@ def _targets(count: int, seed: int) -> list[np.ndarray]:
     return targets
 
 
-def time_steps(mpc: LiftedMPC, targets: list[np.ndarray]) -> tuple[list[float], list[int]]:
-    """Per-step wall time of lift + q, l, u + warm-started solve along each target's plan,
-    and OSQP's iteration counts.
+def time_steps(mpc: LiftedMPC, targets: list[np.ndarray]
+               ) -> tuple[list[float], list[float], list[int]]:
+    """Per-step wall and thread-CPU time of lift + q, l, u + warm-started solve along each
+    target's plan, and OSQP's iteration counts (CPU time leaves out the time the OS gave
+    other processes, which dominates the wall-time p99 on a shared machine).
 
     The state sequence is the plan's own (z <- A z + B v, warm start from the shifted
     previous solution). Each timed step also lifts the decoded state, as a re-plan from an
@@ -121,6 +123,7 @@ def time_steps(mpc: LiftedMPC, targets: list[np.ndarray]) -> tuple[list[float], 
     """
     model, m = mpc.model, N_INPUT
     times: list[float] = []
+    cpu_times: list[float] = []
     iterations: list[int] = []
     per_target = STEP_SAMPLES // len(targets)
     for x_des in targets:
@@ -128,16 +131,17 @@ def time_steps(mpc: LiftedMPC, targets: list[np.ndarray]) -> tuple[list[float], 
         z, v_prev, warm = model.lift(REST_MM), np.zeros(m), None
         for _ in range(per_target):
             x = model.decode_state(z)
-            started = time.perf_counter()
+            started, cpu_started = time.perf_counter(), time.thread_time()
             model.lift(x)
             result = mpc.solve_step(q_target, z, v_prev, warm)
             times.append(time.perf_counter() - started)
+            cpu_times.append(time.thread_time() - cpu_started)
             iterations.append(result.iterations)
             V = result.x if result.ok else warm
             v_prev = V[:m]
             warm = np.concatenate([V[m:], V[-m:]])
             z = z @ model.A.T + v_prev @ model.B.T
-    return times, iterations
+    return times, cpu_times, iterations
 
 
 def time_plans(mpc: LiftedMPC, targets: list[np.ndarray]) -> list[float]:
@@ -186,8 +190,9 @@ def main() -> None:
     print(f"QP: {mpc.qp.n_variables} variables, {mpc.qp.A_c.shape[0]} constraint rows "
           f"(box + rate), R={HORIZON}, eps {mpc.settings.eps}")
     time_steps(mpc, targets[:2])  # warm the caches
-    step_times, iterations = time_steps(mpc, targets)
+    step_times, cpu_times, iterations = time_steps(mpc, targets)
     step_med, step_p99 = _percentiles_us(step_times)
+    cpu_med, cpu_p99 = _percentiles_us(cpu_times)
     plan_med, plan_p99 = _percentiles_us(time_plans(mpc, targets * 2))
     base_times, first_gap, statuses = [], [], []
     rng = np.random.default_rng(np.random.SeedSequence(3))
@@ -202,6 +207,7 @@ def main() -> None:
     base_med, base_p99 = _percentiles_us(base_times)
     print(f"MPC step (lift + q,l,u + warm solve): median {step_med:.0f} us, p99 {step_p99:.0f} "
           f"us (goals 150 us, 1000 us); OSQP iterations median {np.median(iterations):.0f}")
+    print(f"MPC step, thread CPU time: median {cpu_med:.0f} us, p99 {cpu_p99:.0f} us")
     print(f"whole plan of K={PLAN_STEPS} steps: median {plan_med / 1e3:.2f} ms, p99 "
           f"{plan_p99 / 1e3:.2f} ms (goal 20 ms)")
     print(f"cvxpy+OSQP rebuilt each step: median {base_med / 1e3:.2f} ms, p99 "

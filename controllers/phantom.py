@@ -1,6 +1,6 @@
 """The atrium phantom of Exp 2: a parametric cavity, its entry channel and five targets.
 
-One JSON file (``controllers/data/atrium_phantom.json``, documented in docs/phantom.md)
+One JSON file (``controllers/data/atrium_phantom.json``, documented in docs/control.md)
 describes the phantom, so that Exp 2 and the viser scene use the same geometry. Everything
 is in the world frame of the table plane: mm and degrees, x along the insertion axis, y
 lateral, z up from the table (the phantom's floor is z = 0).

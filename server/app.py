@@ -85,19 +85,28 @@ class ConsoleState:
         params["model_id"] = row.id
         return self.worker.submit("trial", params, operator)
 
+    def _name_taken(self, job_kind: str, stored: Callable[[str], bool]) -> Callable[[str], bool]:
+        """A name is taken when stored or claimed by a queued or running job of `job_kind`."""
+        with self.db.session() as s:
+            pending = {j.params.get("name") for j in job_store.unfinished_jobs(s)
+                       if j.kind == job_kind}
+        return lambda name: name in pending or stored(name)
+
     def submit_collect(self, request: DatasetCollect, operator: str) -> int:
-        name = request.name or self.registry.unique_name(
-            "collected", self.registry.dataset_name_taken)
-        if self.registry.dataset_name_taken(name):
+        taken = self._name_taken("collect", self.registry.dataset_name_taken)
+        name = request.name or self.registry.unique_name("collected", taken)
+        if taken(name):
             raise ConflictError(f"a dataset named {name!r} exists already")
         return self.worker.submit("collect", {**request.model_dump(mode="json"), "name": name},
                                   operator)
 
     def submit_train(self, request: ModelTrain, operator: str) -> int:
         self.registry.get_dataset(request.dataset_id)
+        taken = self._name_taken("train", self.registry.model_name_taken)
+        states = "-xy" if request.position_only else ""
         name = request.name or self.registry.unique_name(
-            f"{request.kind}-d{request.dataset_id}-s{request.seed}", self.registry.model_name_taken)
-        if self.registry.model_name_taken(name):
+            f"{request.kind}{states}-d{request.dataset_id}-s{request.seed}", taken)
+        if taken(name):
             raise ConflictError(f"a model named {name!r} exists already")
         return self.worker.submit("train", {**request.model_dump(mode="json"), "name": name},
                                   operator)

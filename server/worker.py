@@ -92,7 +92,10 @@ def paper_experiments() -> dict[str, ExperimentSpec]:
             config = module.Exp2Config(seed=seed)
             return module.run_exp2(session, controllers, out_dir, config, progress=on_attempt)
 
-        specs["exp2"] = ExperimentSpec(STATE_NAMES, 5 * 8, exp2)
+        from controllers.phantom import load_phantom
+
+        specs["exp2"] = ExperimentSpec(
+            STATE_NAMES, len(load_phantom().targets) * module.Exp2Config().attempts, exp2)
     return specs
 
 
@@ -431,12 +434,11 @@ class TrialRecorder:
     attempt."""
 
     def __init__(self, ctx: JobContext, model_row: ModelRow, controller: str,
-                 target: dict[str, Any], steps: int, experiment: str | None = None) -> None:
+                 target: dict[str, Any], steps: int, imaging_budget: int,
+                 stage_offset_mm: float | None, experiment: str | None = None) -> None:
         self.ctx = ctx
         self.seq = 0
-        self.steps = steps
         self.first_pose: Pose | None = None
-        p = ctx.params
         provenance = ctx.rig.provenance()
         with ctx.db.session() as s:
             self.trial_id = trial_store.create_trial(
@@ -444,9 +446,10 @@ class TrialRecorder:
                 model_id=model_row.id, model_hash=model_row.model_hash,
                 target_x_mm=target["x_mm"], target_y_mm=target["y_mm"],
                 target_theta_deg=target.get("theta_deg"),
-                imaging_budget=int(p.get("imaging_budget") or 0),
-                stage_offset_mm=p.get("stage_offset_mm") or 0.0, steps=steps,
-                seed=p.get("seed"), plant_config_hash=provenance.get("plant_config_hash"),
+                imaging_budget=int(imaging_budget),
+                stage_offset_mm=float(stage_offset_mm or 0.0), steps=steps,
+                seed=ctx.params.get("seed"),
+                plant_config_hash=provenance.get("plant_config_hash"),
                 software_version=software_version(), operator=ctx.operator,
                 provenance={"rig": provenance, "model": model_row.name,
                             "model_kind": model_row.kind},
@@ -532,7 +535,8 @@ def run_trial_job(ctx: JobContext) -> dict[str, Any]:
     t = p["target"]
     target = ctx.toolkit.make_target(t["x_mm"], t["y_mm"], t.get("theta_deg"))
     steps = int(p.get("steps") or ctx.worker.control_steps)
-    recorder = TrialRecorder(ctx, model_row, p["controller"], t, steps)
+    recorder = TrialRecorder(ctx, model_row, p["controller"], t, steps, p["imaging_budget"],
+                             p.get("stage_offset_mm"))
 
     def on_sample(sample: Any) -> None:
         recorder.sample(sample)
@@ -600,13 +604,15 @@ def run_experiment_job(ctx: JobContext) -> dict[str, Any]:
     def on_attempt(attempt: Any) -> None:
         target = {"x_mm": attempt.target.x_mm, "y_mm": attempt.target.y_mm,
                   "theta_deg": attempt.target.theta_deg}
+        extra = to_json(getattr(attempt, "extra", {}))
         recorder = TrialRecorder(ctx, rows[attempt.method], attempt.method, target,
-                                 len(attempt.result.plan.pressures_kpa), experiment=name)
+                                 len(attempt.result.plan.pressures_kpa), attempt.imaging_budget,
+                                 extra.get("stage_offset_mm"), experiment=name)
         for sample in attempt.result.samples:
             recorder.sample(sample)
         recorder.finish(attempt.result, attempt={
             "target_id": attempt.target_id, "attempt": attempt.attempt,
-            "status": attempt.status, "imaging_budget": attempt.imaging_budget})
+            "status": attempt.status, **extra})
         trial_ids.append(recorder.trial_id)
         ctx.progress(min(len(trial_ids) / expected, 0.99),
                      f"{len(trial_ids)} of {expected} attempts")

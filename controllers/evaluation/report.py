@@ -67,9 +67,9 @@ class EvaluationResult:
                       "| --- |" + " ---: |" * (2 * len(states))]
             for model in dict.fromkeys(r.model for r in self.rows):
                 cells = {r.state: r for r in self.rows if r.model == model and r.regime == regime}
-                lines.append(f"| {model} | "
-                             + " | ".join(f"{cells[s].rmse:.3f}" for s in states) + " | "
-                             + " | ".join(f"{100 * cells[s].acc:.1f} %" for s in states) + " |")
+                rmses = [f"{cells[s].rmse:.3f}" if s in cells else "-" for s in states]
+                accs = [f"{100 * cells[s].acc:.1f} %" if s in cells else "-" for s in states]
+                lines.append(f"| {model} | " + " | ".join(rmses) + " | " + " | ".join(accs) + " |")
             lines.append("")
         lines.append(f"Acc: share of samples within {100 * ACC_FRACTION:.0f} % of the state's "
                      "range on the held-out data.")
@@ -106,8 +106,9 @@ class EvaluationResult:
             for row, metric in enumerate(("rmse", "acc")):
                 ax = axes[row, col]
                 for j, state in enumerate(states):
-                    vals = [next(getattr(r, metric) for r in self.rows if r.model == m
-                                 and r.regime == regime and r.state == state) for m in models]
+                    vals = [next((getattr(r, metric) for r in self.rows if r.model == m
+                                  and r.regime == regime and r.state == state), np.nan)
+                            for m in models]
                     ax.bar(x + (j - (len(states) - 1) / 2) * width,
                            np.asarray(vals) * (100 if metric == "acc" else 1), width, label=state)
                 ax.set_xticks(x, models)

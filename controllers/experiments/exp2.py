@@ -75,7 +75,11 @@ def intermediate_pose(controller: Controller, x0: np.ndarray, target: Target
 def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir: Path,
              config: Exp2Config | None = None, phantom: Phantom | None = None,
              progress: Callable[[Attempt], None] | None = None) -> Exp2Outcome:
-    """Run Exp 2 through `session` (claimed by the caller, stage homed) and write its report."""
+    """Run Exp 2 through `session` (claimed by the caller) and write its report.
+
+    The stage is homed first: the attempts move it, and the models' frame is the one the
+    training data were recorded in, with the stage at home.
+    """
     config = config or Exp2Config()
     phantom = phantom or load_phantom()
     for method, c in controllers.items():
@@ -89,6 +93,9 @@ def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir
     low, high = config.start_pressure_kpa
     starts = [np.zeros(session.n_inputs)] + list(
         rng.uniform(low, high, size=(config.attempts - 1, session.n_inputs)))
+    session.home_stage()
+    while session.stage_moving():
+        session.wait_s(session.config.control_period_s)
     home_mm = session.stage_mm()
     outcome = Exp2Outcome()
     writer = RecordWriter(out_dir / "trials.jsonl")

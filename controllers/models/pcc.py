@@ -196,7 +196,7 @@ class PCCModel:
             lower[3 * m: 6 * m: 3] = 0.1 * self.arc_length_mm
             upper[3 * m: 6 * m: 3] = 10 * self.arc_length_mm
             sol = least_squares(residual, p0, jac=jac, bounds=(lower, upper), x_scale="jac",
-                                max_nfev=MAX_NFEV)
+                                tr_solver="lsmr", max_nfev=MAX_NFEV)
             if best is None or sol.cost < best.cost:
                 best = sol
         self.params_ = best.x

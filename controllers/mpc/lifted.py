@@ -130,7 +130,7 @@ class LiftedMPC:
             raise ConfigError(f"readout_weight needs a linear read-out; a {model.kind} model "
                               "has none")
         u_half = np.maximum((self.high - self.low) / 2.0, 1e-9)
-        weights = CostWeights(
+        self.weights = CostWeights(
             Q=s.lifted_weight * np.diag(_inverse_square(z_spread)) / N,
             W=s.readout_weight * np.diag(_inverse_square(x_spread)) / n,
             C=np.zeros((n, N)) if readout is None else np.asarray(readout, dtype=float),
@@ -139,9 +139,8 @@ class LiftedMPC:
             S=s.increment_weight * np.diag(1.0 / u_half**2) / m,
             terminal=s.terminal_weight,
         )
-        self.weights = weights
         self.qp: CondensedQP = condense(
-            np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float), weights,
+            np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float), self.weights,
             s.horizon, rate_rows=self.max_step is not None)
         mid = (self.low + self.high) / 2.0
         l0, u0 = self.qp.bounds(mid, self.low, self.high, self.max_step)

@@ -73,14 +73,15 @@ class TrainReport:
             if rows and rows[0]["val_loss"] is not None:
                 ax.plot(xs, [h["val_loss"] for h in rows], "--", label=f"{phase}: validation")
             offset += len(rows)
-        if not self.history:
+        if self.history:
+            ax.set_yscale("log")
+            ax.legend(fontsize=8)
+        else:
             ax.text(0.5, 0.5, f"{self.kind}: closed-form fit, no epochs", ha="center",
                     transform=ax.transAxes)
-        ax.set_yscale("log")
         ax.set_xlabel("epoch")
         ax.set_ylabel("loss (scaled units)")
         ax.set_title(f"{self.kind}, preset {self.preset}, seed {self.seed}")
-        ax.legend(fontsize=8)
         fig.tight_layout()
         fig.savefig(path, dpi=110)
         plt.close(fig)

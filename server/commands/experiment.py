@@ -77,9 +77,6 @@ def run(args: argparse.Namespace) -> int:
                                 imaging_budgets=budgets)
             outcome = run_exp1(session, controllers, out, config, progress=show)
         else:
-            session.home_stage()
-            while session.stage_moving():
-                session.wait_s(session.config.control_period_s)
             config = Exp2Config(attempts=args.attempts, seed=args.seed, steps=args.steps,
                                 imaging_budget=budgets[0])
             outcome = run_exp2(session, controllers, out, config, progress=show)

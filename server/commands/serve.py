@@ -74,5 +74,7 @@ def run(args: argparse.Namespace) -> int:
               flush=True)
 
     app = create_app(settings, bootstrap_progress=progress, on_ready=ready)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
+    # Open live streams would hold a graceful shutdown forever; give them 5 s.
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info",
+                timeout_graceful_shutdown=5)
     return 0

@@ -62,7 +62,7 @@ def frame_camera(server: viser.ViserServer, phantom: Phantom) -> None:
     span = max(phantom.cavity.length_mm, phantom.cavity.width_mm)
     look_at = np.array([cx * 0.8, 0.0, 0.0])
     server.initial_camera.look_at = look_at
-    server.initial_camera.position = look_at + np.array([-0.15, -1.6, 1.9]) * span * 1.1
+    server.initial_camera.position = look_at + np.array([-0.15, -1.6, 1.9]) * span * 0.9
     server.initial_camera.up = (0.0, 0.0, 1.0)
     server.initial_camera.near = 1.0
     server.initial_camera.far = 5000.0

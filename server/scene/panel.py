@@ -92,8 +92,9 @@ def trial_markdown(last: TrialOutcome | None) -> str:
             f"{'no model' if last.model_id is None else f'model #{last.model_id}'})",
             f"Target: {_fmt_target(last.target)}",
             f"Final: {final}",
-            f"Error: {_fmt(last.position_error_mm, 'mm')}, "
-            f"{_fmt(last.orientation_error_deg, 'deg')}",
+            f"Error: {_fmt(last.position_error_mm, 'mm')}"
+            + ("" if last.orientation_error_deg is None
+               else f", {_fmt(last.orientation_error_deg, 'deg')}"),
             f"Time to stable: {_fmt(last.time_to_stable_s, 's')}",
         ]
     )
@@ -271,9 +272,9 @@ class ControlPanel:
         kind = CONTROLLER_MODEL_KIND.get(self.controller.value)
         fitting = sorted(
             (m for m in models if kind is None or m.kind == kind),
-            key=lambda m: (not m.active, -int(m.model_id)),
+            key=lambda m: (not m.active, -m.model_id),
         )
-        ids = {model_label(m): int(m.model_id) for m in fitting}
+        ids = {model_label(m): m.model_id for m in fitting}
         with self._lock:
             self._model_ids = ids
         labels = tuple(ids) or (NO_MODEL,)

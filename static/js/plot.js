@@ -138,8 +138,10 @@ export function plot(container, series, options = {}) {
   legend.className = "legend";
   for (const s of series) {
     const item = document.createElement("span");
-    const swatch = document.createElement("i");
-    swatch.style.background = s.color;
+    // The swatch shows the series' dash pattern, so commanded and measured tell apart.
+    const swatch = svg("svg", { width: 22, height: 8, class: "swatch" });
+    swatch.append(svg("line", { x1: 1, y1: 4, x2: 21, y2: 4, stroke: s.color, "stroke-width": 3,
+      "stroke-dasharray": s.dash ? "5 3" : "none" }));
     item.append(swatch, document.createTextNode(s.points.length ? s.name : `${s.name} (none)`));
     legend.append(item);
   }

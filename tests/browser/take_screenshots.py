@@ -2,7 +2,7 @@
 
 Run from the repository root: ``.venv/bin/python tests/browser/take_screenshots.py``. It
 serves the real app on the server tests' fake rig, runs a few trials from the 3D console's
-backend, and photographs the console, the trial history, one trial and the summary.
+backend, and photographs the console, the trial history and one trial.
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ import tempfile
 from pathlib import Path
 
 from playwright.sync_api import sync_playwright
+
+from controllers.phantom import load_phantom
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import CHROMIUM_ARGS  # noqa: E402
@@ -36,6 +38,10 @@ def main() -> None:
                 "target": {"x_mm": float(centre[0]), "y_mm": float(centre[1] + y_mm)},
                 "controller": "nnkm", "model_id": model_id, "imaging_budget": k,
             })
+        # A click ray from straight above phantom target T3: the panel snaps to its pose.
+        phantom = load_phantom()
+        tri = phantom.target_triangle_mm(phantom.target(3)).mean(axis=0)
+        console.state.scene.panel.click((float(tri[0]), float(tri[1]), 150.0), (0.0, 0.0, -1.0))
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 860})
@@ -53,9 +59,6 @@ def main() -> None:
             page.goto(f"{console.base_url}/dashboard/trial.html?id=3", timeout=TIMEOUT_MS)
             page.wait_for_selector("body[data-ready=true]", timeout=TIMEOUT_MS)
             page.screenshot(path=str(OUT / "dashboard-trial.png"), full_page=True)
-            page.goto(f"{console.base_url}/dashboard/summary.html", timeout=TIMEOUT_MS)
-            page.wait_for_selector("body[data-ready=true]", timeout=TIMEOUT_MS)
-            page.screenshot(path=str(OUT / "dashboard-summary.png"))
             browser.close()
     print(f"screenshots in {OUT}")
 

@@ -27,20 +27,17 @@ def bench_and_models():
             model, _ = train_model(method, dataset, state_columns=("x_mm", "y_mm"))
             controllers[method] = build_controller(method, model, session.limits,
                                                    session.config.control_period_s)
-        session.home_stage()
-        while session.stage_moving():
-            session.wait_s(session.config.control_period_s)
         pose_controllers = {}
         for method in ("ssm", "pcc"):
             model, _ = train_model(method, dataset)
             pose_controllers[method] = build_controller(method, model, session.limits,
                                                         session.config.control_period_s)
-        yield session, controllers, pose_controllers
+        yield session, controllers, pose_controllers, dataset
 
 
 @pytest.mark.slow
 def test_a_short_exp1_runs_and_writes_its_report(bench_and_models, tmp_path: Path) -> None:
-    session, controllers, _ = bench_and_models
+    session, controllers, *_ = bench_and_models
     out = run_exp1(session, controllers, tmp_path, Exp1Config(n_targets=2, steps=15))
     assert len(out.targets) == 2 and len(out.attempts) == 4
     for a in out.attempts:
@@ -64,7 +61,7 @@ def test_a_short_exp1_runs_and_writes_its_report(bench_and_models, tmp_path: Pat
 
 
 def test_exp1_refuses_pose_models(bench_and_models, tmp_path: Path) -> None:
-    session, controllers, _ = bench_and_models
+    session, controllers, *_ = bench_and_models
     pose_model = type("PoseController", (), {"n_state": 3})()
     with pytest.raises(ConfigError, match="2-D position models"):
         run_exp1(session, {"ssm": pose_model}, tmp_path, Exp1Config(n_targets=1))
@@ -72,7 +69,7 @@ def test_exp1_refuses_pose_models(bench_and_models, tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_a_short_exp2_uses_the_stage_to_reach_the_wall(bench_and_models, tmp_path: Path) -> None:
-    session, _, pose_controllers = bench_and_models
+    session, _, pose_controllers, _ = bench_and_models
     home = session.stage_mm()
     out = run_exp2(session, pose_controllers, tmp_path,
                    Exp2Config(attempts=2, steps=15, target_ids=(3,)))
@@ -89,3 +86,20 @@ def test_a_short_exp2_uses_the_stage_to_reach_the_wall(bench_and_models, tmp_pat
     assert "## Table II" in report and "| ssm | 2 |" in report and "| pcc | 2 |" in report
     for png in ("position_errors.png", "orientation_errors.png", "positions.png"):
         assert (tmp_path / png).exists()
+
+
+@pytest.mark.slow
+def test_the_cli_runs_exp1_from_a_dataset(bench_and_models, tmp_path: Path, capsys) -> None:
+    from server.cli import main
+
+    dataset = bench_and_models[3]
+    folder = dataset.save(tmp_path / "dataset")
+    out = tmp_path / "exp1"
+    code = main(["experiment", "exp1", "--dataset", str(folder), "--methods", "ssm",
+                 "--targets", "1", "--steps", "8", "--out", str(out), "--seed", "2"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "trained ssm" in printed and "ssm target 1 attempt 1" in printed
+    assert (out / "report.md").exists()
+    assert len((out / "trials.jsonl").read_text().splitlines()) == 1
+    assert main(["experiment", "exp1", "--dataset", str(folder), "--methods", "xyz"]) == 2

@@ -221,7 +221,10 @@ class FakeToolkit:
         for k in range(1, steps + 1):
             if self.hold is not None and k == self.hold_at:
                 self.reached.set()
-                self.hold.wait(WAIT_S)
+                deadline = time.monotonic() + WAIT_S
+                while not (self.hold.wait(0.01) or cancel.is_set()
+                           or time.monotonic() > deadline):
+                    pass
             p = final * k / steps
             session.set_pressures_kpa(p)
             session.wait_s(0.5)

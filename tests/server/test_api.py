@@ -7,7 +7,7 @@ import io
 import math
 import socket
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from types import SimpleNamespace
@@ -262,6 +262,7 @@ class FakeAttempt:
     status: str
     imaging_budget: int
     result: object
+    extra: dict = field(default_factory=dict)
 
 
 def test_an_experiment_runs_as_one_job_of_labelled_trials(tmp_path):
@@ -273,7 +274,8 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials(tmp_path):
             target = FakeTarget(**inside(console))
             result = console.fakes.run_trial(session, controller, target, 3,
                                              on_sample=lambda _s: None)
-            on_attempt(FakeAttempt(method, target, i, 1, "ok", 0, result))
+            on_attempt(FakeAttempt(method, target, i, 1, "ok", 0, result,
+                                   {"stage_offset_mm": 12.5}))
         return SimpleNamespace(files={"report": out_dir / "report.md"})
 
     spec = ExperimentSpec(("x_mm", "y_mm"), 1, fake_exp1)
@@ -298,6 +300,7 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials(tmp_path):
         detail = console.client.get(f"{API}/trials/{trials['items'][0]['id']}").json()
         assert detail["model_id"] == 2 and len(detail["samples"]) == 3 + 2
         assert detail["provenance"]["attempt"]["status"] == "ok"
+        assert detail["stage_offset_mm"] == 12.5
         table = console.client.get(f"{API}/summary/table1").json()
         assert [row["controller"] for row in table] == ["ssm"]
 

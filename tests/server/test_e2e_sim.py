@@ -70,3 +70,24 @@ def test_a_trial_on_the_simulated_bench_lands_in_the_store(tmp_path):
         assert health["connected"] and health["active_job_id"] is None
         scene = client.app.state.console.latest_state()
         assert scene.backbone_mm is not None and scene.backbone_mm.shape[1] == 2
+
+
+def test_exp1_runs_as_a_job_and_its_table_matches_the_report(tmp_path):
+    pytest.importorskip("controllers.experiments")
+    settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off")
+    with TestClient(create_app(settings)) as client:
+        r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
+        dataset_id = wait(client, r.json()["id"])["result"]["dataset_id"]
+        r = client.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": "ssm",
+                                                     "position_only": True})
+        assert wait(client, r.json()["id"])["state"] == "succeeded"
+        r = client.post(f"{API}/experiments", json={"experiment": "exp1",
+                                                    "controllers": ["ssm"]})
+        assert r.status_code == 202, r.text
+        job = wait(client, r.json()["id"])
+        assert job["state"] == "succeeded", job
+        trials = client.get(f"{API}/trials", params={"experiment": "exp1"}).json()
+        assert trials["total"] == len(job["result"]["trial_ids"]) == 6
+        (row,) = client.get(f"{API}/summary/table1").json()
+        report = (tmp_path / "experiments" / f"exp1-job{job['id']}" / "report.md").read_text()
+        assert f"| ssm | 6 | {row['avg_mm']:.2f} | {row['std_mm']:.2f} |" in report

@@ -107,7 +107,10 @@ def test_estop_vents_cancels_and_latches_until_reset(held):
 
 
 def test_scene_backend_shares_the_queue_and_the_latch(held):
+    from server.scene.backend import SceneBackend
+
     state = held.state
+    assert isinstance(state, SceneBackend)
     assert state.list_controllers() == ["nnkm", "lnkm", "mbkm", "ssm", "pcc"]
     assert [(m.model_id, m.kind, m.active) for m in state.list_models()] == [(1, "ssm", True)]
     t = target(held)["target"]
@@ -141,3 +144,33 @@ def test_deleting_a_model_a_queued_job_needs_is_refused(held):
     r = held.client.delete(f"{API}/models/1", headers=held.headers)
     assert r.status_code == 409 and "cancel them first" in r.json()["detail"]
     held.fakes.hold.set()
+
+
+def test_queued_jobs_reserve_their_names(held):
+    start_held(held)
+    first, second = (held.post(f"{API}/datasets/collect", json={"trial_sizes": [10]})
+                     for _ in range(2))
+    names = [r.json()["params"]["name"] for r in (first, second)]
+    assert names == ["collected-2", "collected-3"]  # "collected" is stored already
+    again = held.post(f"{API}/datasets/collect", json={"trial_sizes": [10],
+                                                       "name": "collected-2"})
+    assert again.status_code == 409 and "collected-2" in again.json()["detail"]
+    held.fakes.hold.set()
+    for r in (first, second):
+        assert held.wait_job(r.json()["id"])["state"] == "succeeded"
+
+
+def test_shutdown_cancels_the_running_job_and_drops_the_queue(tmp_path):
+    fakes = FakeToolkit()
+    with running_console(tmp_path, fakes=fakes) as console:
+        console.train(console.collect())
+        fakes.hold = threading.Event()
+        fakes.hold_at = 2
+        running, queued = start_held(console), submit(console)
+    assert console.session.closed
+    with running_console(tmp_path) as console:
+        jobs = {j: console.client.get(f"{API}/jobs/{j}").json() for j in (running, queued)}
+        assert jobs[running]["state"] == "cancelled" and jobs[queued]["state"] == "cancelled"
+        assert "shutting down" in jobs[queued]["error"]
+        trial = console.client.get(f"{API}/trials").json()["items"][0]
+        assert trial["status"] == "cancelled" and trial["job_id"] == running

@@ -131,6 +131,7 @@ class VisClient:
             open_timeout=WAIT_S,
         )
         self.markdown: dict[str, str] = {}
+        self.theme: dict | None = None
         self._zstd = zstandard.ZstdDecompressor()
 
     def send(self, message: vm.Message) -> None:
@@ -141,7 +142,9 @@ class VisClient:
         compressed = int.from_bytes(frame[8:16], "little")
         inner = self._zstd.decompress(frame[16 : 16 + compressed], max_output_size=size)
         for m in msgspec.msgpack.decode(inner)["messages"]:
-            if m["type"] == "GuiMarkdownMessage":
+            if m["type"] == "ThemeConfigurationMessage":
+                self.theme = m
+            elif m["type"] == "GuiMarkdownMessage":
                 self.markdown[m["uuid"]] = m["props"]["_markdown"]
             elif m["type"] == "GuiUpdateMessage" and "_markdown" in m["updates"]:
                 self.markdown[m["uuid"]] = m["updates"]["_markdown"]
@@ -215,6 +218,8 @@ def test_click_on_a_phantom_target_then_go_runs_a_job_and_shows_the_trial(consol
         shown = client.wait_for_markdown(uuid(scene.panel.trial_md), "Trial 101")
     finally:
         client.close()
+    # The share button (a tunnel to an outside service) is hidden.
+    assert client.theme is not None and client.theme["show_share_button"] is False
     (params,) = backend.submitted
     assert params["target_x_mm"] == pytest.approx(target.x_mm)
     assert params["target_y_mm"] == pytest.approx(target.y_mm)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from controllers.phantom import intersect_ray_mesh, intersect_ray_plane, load_phantom
 from hardware.pose import Pose
-from server.scene.picking import Picker, inside_polygon, stage_offset_for
+from server.scene.picking import SNAP_RADIUS_MM, Picker, inside_polygon, stage_offset_for
 from server.scene.shape import CatheterGeometry, pcc_backbone_mm, pcc_points_mm
 
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -98,16 +98,36 @@ def test_click_on_the_table_is_a_position_only_target(picker):
 
 
 def test_click_on_the_wall_away_from_targets_faces_the_wall(picker, phantom):
-    # A horizontal ray from the cavity centre at 35 deg hits the distal wall between
-    # targets 4 and 5 (the snap radius is 4 mm), above the floor.
+    # A horizontal ray from the cavity centre at 120 deg hits the proximal-side wall, above
+    # the floor; the targets all sit on the distal wall, beyond the snap radius.
     cx = phantom.cavity.center_x_mm
-    ray = np.array([math.cos(math.radians(60.0)), math.sin(math.radians(60.0)), 0.0])
+    ray = np.array([math.cos(math.radians(120.0)), math.sin(math.radians(120.0)), 0.0])
     pick = picker.pick(np.array([cx, 0.0, 6.0]), ray)
     assert pick is not None and pick.source == "phantom wall"
-    _, distance_mm, normal_deg = phantom.nearest_wall_point_mm(
-        np.array([pick.target.x_mm, pick.target.y_mm])
-    )
+    foot = np.array([pick.target.x_mm, pick.target.y_mm])
+    assert pick.target.x_mm < cx
+    assert all(np.linalg.norm(foot - [t.x_mm, t.y_mm]) > SNAP_RADIUS_MM for t in phantom.targets)
+    _, distance_mm, normal_deg = phantom.nearest_wall_point_mm(foot)
     assert distance_mm < 1e-6
+    # The wall there faces up-left (normal ~120 deg), so the target is position-only: a
+    # heading outside (-90, 90) is not one the catheter, pointing +x, can take.
+    assert 90.0 < normal_deg < 150.0
+    assert pick.target.theta_deg is None
+
+
+def test_click_on_the_distal_wall_between_targets_takes_the_wall_normal(picker, phantom):
+    cx = phantom.cavity.center_x_mm
+    wall = phantom.wall_polyline_mm()
+    corners = np.vstack([phantom.target_triangle_mm(t) for t in phantom.targets])
+    distal = wall[(wall[:, 0] > cx + 5.0)]
+    clear = [p for p in distal if np.min(np.linalg.norm(corners - p, axis=1)) > 2 * SNAP_RADIUS_MM]
+    assert clear, "the phantom has no distal wall away from its targets"
+    aim = clear[len(clear) // 2]
+    pick = picker.pick(np.array([cx, 0.0, 6.0]), np.array([aim[0] - cx, aim[1], 0.0]))
+    assert pick is not None and pick.source == "phantom wall"
+    _, _, normal_deg = phantom.nearest_wall_point_mm(np.array([pick.target.x_mm,
+                                                               pick.target.y_mm]))
+    assert -90.0 < normal_deg < 90.0
     assert pick.target.theta_deg == pytest.approx(normal_deg)
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -45,6 +47,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def listen(port: int, opened: threading.Event) -> None:
+    with contextlib.suppress(httpx.HTTPError), httpx.stream(
+            "GET", f"http://127.0.0.1:{port}/api/v1/stream", timeout=None) as r:
+        for _ in r.iter_lines():
+            opened.set()
+
+
 def test_serve_starts_answers_and_stops_cleanly(tmp_path):
     port = free_port()
     env = {**os.environ, "CATHETER_DATA_DIR": str(tmp_path)}
@@ -70,6 +79,9 @@ def test_serve_starts_answers_and_stops_cleanly(tmp_path):
             except httpx.TransportError:
                 time.sleep(0.1)
         assert health["connected"] is True and health["backend"] == "simulated"
+        opened = threading.Event()
+        threading.Thread(target=listen, args=(port, opened), daemon=True).start()
+        assert opened.wait(30)  # an open live stream must not hold the shutdown
     finally:
         proc.send_signal(signal.SIGINT)
         output, _ = proc.communicate(timeout=60)
