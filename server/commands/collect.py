@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
 
     sizes = tuple(int(s) for s in args.trials.split(",") if s.strip())
     protocol = CollectionProtocol(trial_sizes=sizes)
-    config = _rig_config(args)
+    config = rig_config_from_args(args)
     started = time.perf_counter()
     with open_session(config) as session, tqdm(total=protocol.n_samples, unit="sample",
                                                desc="collecting") as bar:
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rig_config(args: argparse.Namespace) -> RigConfig:
+def rig_config_from_args(args: argparse.Namespace) -> RigConfig:
     if args.serial_port:
         camera = int(args.camera) if args.camera and args.camera.isdigit() else args.camera
         return RigConfig(backend="serial", serial_port=args.serial_port, camera_source=camera,

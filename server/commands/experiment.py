@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from server.commands.collect import _rig_config
+from server.commands.collect import rig_config_from_args
 
 METHODS = "nnkm,lnkm,mbkm,ssm,pcc"
 KIND_OF = {"nnkm": "nink", "lnkm": "link", "mbkm": "mbkm", "ssm": "ssm", "pcc": "pcc"}
@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or Path("data/experiments") / args.which
     dataset = Dataset.load(args.dataset)
     columns = ("x_mm", "y_mm") if args.which == "exp1" else None
-    with open_session(_rig_config(args)) as session, session.claim(f"experiment {args.which}"):
+    owner = f"experiment {args.which}"
+    with open_session(rig_config_from_args(args)) as session, session.claim(owner):
         controllers = {}
         for method in methods:
             model, report = train_model(KIND_OF[method], dataset, preset=args.preset,
