@@ -19,7 +19,8 @@ class TrainConfig(BaseModel):
     lifted + decoded R-step loss, phase 2 freezes all of that and trains the decoders
     (state decoder on the rolled-out lifted states, input decoder as the encoder's inverse)
     for ``decoder_epochs``. The decoder is part of phase 1 because the lifted loss alone is
-    minimised by a constant encoder. ``joint`` trains everything on the sum of the losses.
+    minimised by a constant encoder. ``joint`` trains everything on the sum of the losses,
+    then runs the same decoder-only phase when ``decoder_epochs`` > 0.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -27,7 +28,7 @@ class TrainConfig(BaseModel):
     batch_size: int = Field(8, ge=1)
     lr: float = Field(1e-3, gt=0.0)
     max_epochs: int = Field(200, ge=1)
-    decoder_epochs: int = Field(0, ge=0, description="phase 2 of the paper schedule")
+    decoder_epochs: int = Field(0, ge=0, description="decoder-only phase on the frozen lifting")
     horizon: int = Field(DEFAULT_HORIZON, ge=1, description="R of the R-step loss")
     schedule: Literal["paper", "joint"] = "paper"
     lr_schedule: Literal["constant", "cosine"] = "constant"

@@ -187,25 +187,26 @@ def _train(
         first = [p for name, p in net.named_parameters() if not name.startswith("input_decoder")]
         # The input decoder is phase 2's: its inversion term waits until then.
         best_epoch = run_phase("encode", first, config.max_epochs, full_batch, full_val, 0.0)
-        if config.decoder_epochs:
-            for name, p in net.named_parameters():
-                p.requires_grad_(name.startswith(("state_decoder", "input_decoder")))
-            with torch.no_grad():
-                z_all = net.rollout(net.state_encoder(data.X[:, 0]),
-                                    net.encode_input(data.X[:, :-1], data.U))
-                ut_all = net.encode_input(data.X[:, :-1], data.U)
+    if config.decoder_epochs:
+        # Decoders only, on the frozen lifting: the rolled-out z are computed once.
+        for name, p in net.named_parameters():
+            p.requires_grad_(name.startswith(("state_decoder", "input_decoder")))
+        with torch.no_grad():
+            ut_all = net.encode_input(data.X[:, :-1], data.U)
+            z_all = net.rollout(net.state_encoder(data.X[:, 0]), ut_all)
 
-            def dec_batch(idx: torch.Tensor) -> LossTerms:
-                return decoder_terms(net, data.X[idx], data.U[idx], z_all[idx], ut_all[idx])
+        def dec_batch(idx: torch.Tensor) -> LossTerms:
+            return decoder_terms(net, data.X[idx], data.U[idx], z_all[idx], ut_all[idx])
 
-            def dec_val(X: torch.Tensor, U: torch.Tensor) -> LossTerms:
-                z = net.rollout(net.state_encoder(X[:, 0]), net.encode_input(X[:, :-1], U))
-                return decoder_terms(net, X, U, z, net.encode_input(X[:, :-1], U))
+        def dec_val(X: torch.Tensor, U: torch.Tensor) -> LossTerms:
+            u_tilde = net.encode_input(X[:, :-1], U)
+            z = net.rollout(net.state_encoder(X[:, 0]), u_tilde)
+            return decoder_terms(net, X, U, z, u_tilde)
 
-            run_phase("decode", decoders, config.decoder_epochs, dec_batch, dec_val,
-                      config.input_weight)
-            for p in net.parameters():
-                p.requires_grad_(True)
+        run_phase("decode", decoders, config.decoder_epochs, dec_batch, dec_val,
+                  config.input_weight)
+        for p in net.parameters():
+            p.requires_grad_(True)
     model.sync_from_net()
     model.tilde_bounds = _tilde_box(model, train)
     return model, history, best_epoch

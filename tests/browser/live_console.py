@@ -1,43 +1,26 @@
 """The real console app served over HTTP (uvicorn) with its 3D scene, on the server tests'
-fake rig and toolkit (tests/server/conftest.py), for chromium to drive.
+fake rig and toolkit (tests/server/server_fakes.py), for chromium to drive.
 
-The server's fakes are loaded from their file under their own module name, so that they do
-not collide with this folder's conftest. It needs FakeSession, FakeToolkit and
-make_settings from there; the browser test and take_screenshots.py share it.
+The browser test and take_screenshots.py share it.
 """
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import httpx
 import uvicorn
+from server_fakes import FakeSession, FakeToolkit, make_settings
 
 from server.app import create_app
 
-SERVER_FAKES = Path(__file__).resolve().parents[1] / "server" / "conftest.py"
 WAIT_S = 30.0
-
-
-def server_fakes() -> ModuleType:
-    """tests/server/conftest.py as the module `server_test_fakes`."""
-    name = "server_test_fakes"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, SERVER_FAKES)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 @dataclass
@@ -79,11 +62,9 @@ class LiveConsole:
 
 @contextmanager
 def live_console(tmp_path: Path, **overrides: Any) -> Iterator[LiveConsole]:
-    fakes = server_fakes()
-    settings = fakes.make_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
-    session = fakes.FakeSession()
-    app = create_app(settings, open_rig=lambda _config: session,
-                     toolkit=fakes.FakeToolkit().toolkit())
+    settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
+    session = FakeSession()
+    app = create_app(settings, open_rig=lambda _config: session, toolkit=FakeToolkit().toolkit())
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
     thread = threading.Thread(target=server.run, name="live-console", daemon=True)
     thread.start()

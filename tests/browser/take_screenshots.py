@@ -16,8 +16,10 @@ from playwright.sync_api import sync_playwright
 
 from controllers.phantom import load_phantom
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import CHROMIUM_ARGS  # noqa: E402
+# The test helpers by name, as pyproject's pytest pythonpath has them.
+HERE = Path(__file__).resolve().parent
+sys.path[:0] = [str(HERE), str(HERE.parent / "server")]
+from browser_fakes import CHROMIUM_ARGS  # noqa: E402
 from live_console import live_console  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[2] / "docs" / "screenshots"

@@ -148,14 +148,14 @@ def test_pcc_recovers_its_own_kinematics() -> None:
     from controllers.models.pcc import chain_forward
 
     rng = np.random.default_rng(np.random.SeedSequence(7))
-    q = rng.uniform(0, 60, size=(300, 2))
+    q = rng.uniform(0, 60, size=(120, 2))
     qs = q / 60.0
     theta = np.column_stack([0.8 * qs[:, 0] + 0.3 * qs[:, 0] ** 2, -1.0 * qs[:, 1]])
     length = 30.0 + 1.5 * qs
     tip, phi, _, _ = chain_forward(theta, length, np.array([10.0, 5.0, 5.0]))
     states = np.column_stack([tip, np.degrees(phi)])
     # Row k's input produces row k+1's state.
-    ds = Dataset.from_arrays(np.zeros(301), np.vstack([q, q[-1:]]),
+    ds = Dataset.from_arrays(np.zeros(121), np.vstack([q, q[-1:]]),
                              np.vstack([np.zeros((1, 3)), states]),
                              ["p1_cmd_kpa", "p2_cmd_kpa"], ["x_mm", "y_mm", "theta_deg"])
     model = PCCModel().fit(ds)

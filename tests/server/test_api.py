@@ -13,7 +13,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-from conftest import FakeTarget, running_console
+from server_fakes import FakeTarget, running_console
 
 from controllers.metrics_tables import table1_row
 from hardware.dataset import CSV_NAME

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from conftest import FakeToolkit, running_console
+from fastapi.testclient import TestClient
+from server_fakes import FakeSession, FakeToolkit, running_console
+
+from server.app import create_app
+from server.settings import Settings
 
 API = "/api/v1"
 KINDS = ["link", "mbkm", "nink", "pcc", "ssm"]
@@ -35,14 +39,8 @@ def test_first_start_collects_and_trains_then_a_restart_is_quick(tmp_path):
 
 
 def test_bootstrap_off_and_progress_reports(tmp_path):
-    from server.app import create_app
-    from server.settings import Settings
-
     with running_console(tmp_path / "off", bootstrap="off") as console:
         assert console.client.get(f"{API}/datasets").json() == []
-
-    from conftest import FakeSession
-    from fastapi.testclient import TestClient
 
     steps: list[tuple[str, int, int]] = []
     settings = Settings(data_dir=tmp_path / "on", scene_enabled=False, bootstrap="small")

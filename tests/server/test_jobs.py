@@ -6,7 +6,7 @@ import threading
 from pathlib import Path
 
 import pytest
-from conftest import WAIT_S, FakeToolkit, running_console
+from server_fakes import WAIT_S, FakeToolkit, running_console
 
 API = "/api/v1"
 

@@ -7,7 +7,7 @@ frames are zstd-compressed msgpack; the test reads the panel's markdown from the
 Most tests use a recording fake backend, to check the scene's side of the contract: click ->
 ray intersection -> target -> job queued with the panel's choices -> the result shown. The
 last one runs the server's app (its SceneBackend, queue, worker and database, on the fake
-rig of tests/server/conftest.py) and finds the clicked trial in the trials API.
+rig of tests/server/server_fakes.py) and finds the clicked trial in the trials API.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import viser
 import zstandard
-from conftest import running_console
+from server_fakes import running_console
 from viser import _messages as vm
 from websockets.sync.client import connect
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import TOKEN, make_settings, running_console
+from server_fakes import TOKEN, make_settings, running_console
 
 from hardware.errors import ConfigError
 from server.app import create_app

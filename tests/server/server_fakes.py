@@ -1,0 +1,338 @@
+"""Fakes for the server's tests: a rig session, models, a controller and a trial runner.
+
+Imported by name (`from server_fakes import ...`; pyproject puts tests/server on the path),
+not through conftest.py, which holds only the fixtures.
+
+The fake session has the RigSession methods and a toy plant (the tip moves with the
+pressures), so the real `hardware.collect.collect_dataset` runs on it and the app, queue,
+e-stop, storage and CSV paths are all exercised without the simulated bench or torch.
+A trial can be held at a step (``toolkit.hold``) to test queueing and cancel mid-trial.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fastapi.testclient import TestClient
+
+from hardware.errors import EStopLatchedError, RigBusyError, UnreachableTargetError
+from hardware.limits import SafetyLimits
+from hardware.pose import Pose
+from hardware.session import RigStatus
+from server.app import create_app
+from server.settings import Settings
+from server.worker import ExperimentSpec, Toolkit
+
+WAIT_S = 15.0
+TOKEN = "s3cret-token-for-tests"
+
+
+def toy_pose(p_kpa: np.ndarray, stage_mm: float) -> Pose:
+    """Tip of the toy plant: bends sideways with p1 - p2, shortens a little with both."""
+    p1, p2 = float(p_kpa[0]), float(p_kpa[1])
+    return Pose(60.0 + stage_mm - 0.05 * (p1 + p2), 0.5 * (p1 - p2), 0.6 * (p1 - p2))
+
+
+class FakeSession:
+    """A RigSession look-alike on a virtual clock; vent latches like the firmware does."""
+
+    is_simulated = True
+    n_inputs = 2
+
+    def __init__(self) -> None:
+        self.limits = SafetyLimits()
+        self._lock = threading.RLock()
+        self._owner: int | None = None
+        self.pressures_kpa = np.zeros(2)
+        self.stage = 0.0
+        self.time_s = 0.0
+        self.latched = False
+        self.vents = 0
+        self.commands: list[tuple[str, Any]] = []
+        self.last_pose: Pose | None = None
+        self.closed = False
+
+    @contextmanager
+    def claim(self, owner: str) -> Iterator[FakeSession]:
+        me = threading.get_ident()
+        with self._lock:
+            if self._owner not in (None, me):
+                raise RigBusyError(f"the rig is held by another thread, not {owner}")
+            previous, self._owner = self._owner, me
+        try:
+            yield self
+        finally:
+            self._owner = previous
+
+    def _command(self, name: str, value: Any) -> None:
+        if self.latched:
+            raise EStopLatchedError("firmware: e-stop latched")
+        self.commands.append((name, value))
+
+    def set_pressures_kpa(self, targets_kpa) -> None:
+        p = self.limits.check_pressures(targets_kpa)
+        with self._lock:
+            self._command("pressures", p.tolist())
+            self.pressures_kpa = p
+
+    def read_pressures_kpa(self) -> np.ndarray:
+        return self.pressures_kpa.copy()
+
+    def move_stage_mm(self, position_mm: float) -> None:
+        self._command("stage", position_mm)
+        self.stage = self.limits.check_stage(position_mm)
+
+    def stage_mm(self) -> float:
+        return self.stage
+
+    def stage_moving(self) -> bool:
+        return False
+
+    def home_stage(self) -> None:
+        self.move_stage_mm(0.0)
+
+    def vent(self) -> None:
+        with self._lock:
+            self.vents += 1
+            self.latched = True
+            self.pressures_kpa = np.zeros(2)
+
+    def reset_estop(self) -> None:
+        self.latched = False
+
+    def measure_pose(self) -> Pose:
+        self.last_pose = toy_pose(self.pressures_kpa, self.stage)
+        return self.last_pose
+
+    def wait_s(self, dt_s: float) -> None:
+        self.time_s += dt_s
+
+    def now_s(self) -> float:
+        return self.time_s
+
+    def status(self) -> RigStatus:
+        return RigStatus(not self.closed, tuple(self.pressures_kpa.tolist()), self.stage,
+                         self.latched, self.time_s, self.last_pose)
+
+    def backbone_mm(self) -> np.ndarray:
+        tip = toy_pose(self.pressures_kpa, self.stage)
+        return np.array([[self.stage, 0.0], [tip.x_mm, tip.y_mm]])
+
+    def provenance(self) -> dict:
+        return {"backend": "fake", "plant_config_hash": "f" * 64}
+
+    def close(self) -> None:
+        self.closed = True
+
+
+@dataclass
+class FakeModel:
+    kind: str
+    state_columns_: tuple[str, ...] = ("x_mm", "y_mm", "theta_deg")
+
+    @property
+    def manifest(self) -> dict:
+        return {"kind": self.kind, "state_columns": list(self.state_columns_),
+                "metrics": {"rmse_mm": 0.5}}
+
+
+@dataclass(frozen=True)
+class FakeTarget:
+    x_mm: float
+    y_mm: float
+    theta_deg: float | None = None
+
+
+@dataclass(frozen=True)
+class FakeSample:
+    time_s: float
+    phase: str
+    p_cmd_kpa: np.ndarray | None
+    p_meas_kpa: np.ndarray | None
+    stage_mm: float
+    predicted: tuple[float, float, float | None] | None
+    measured: Pose | None
+
+
+@dataclass(frozen=True)
+class FakeProgress:
+    phase: str
+    epoch: int
+    max_epochs: int
+
+
+@dataclass(frozen=True)
+class FakePlan:
+    pressures_kpa: np.ndarray
+    clipped_steps: int = 0
+
+
+@dataclass(frozen=True)
+class FakeResult:
+    target: FakeTarget
+    final_pose: Pose
+    error_mm: float
+    error_deg: float | None
+    time_to_stable_s: float | None
+    samples: list[FakeSample]
+    plan: FakePlan
+    images_used: int = 0
+
+
+@dataclass
+class FakeController:
+    method: str
+    model: FakeModel
+    limits: SafetyLimits
+    control_period_s: float = 0.5
+
+    def pressures_for(self, target: FakeTarget) -> np.ndarray:
+        """Invert the toy plant for y (x follows), clipped to the limits."""
+        d = float(np.clip(2.0 * target.y_mm, -60.0, 60.0))
+        return np.array([max(d, 0.0), max(-d, 0.0)])
+
+
+@dataclass
+class FakeToolkit:
+    """Build a Toolkit of fakes; `hold` pauses every trial at step `hold_at` until set."""
+
+    hold: threading.Event | None = None
+    hold_at: int = 1
+    reached: threading.Event = field(default_factory=threading.Event)
+    trained: list[tuple[str, str]] = field(default_factory=list)
+
+    def run_trial(self, session, controller: FakeController, target: FakeTarget, steps: int,
+                  imaging_budget: int = 0, stage_offset_mm: float | None = None,
+                  on_sample: Callable | None = None, cancel=None) -> FakeResult:
+        if target.theta_deg is not None and abs(target.theta_deg) > 80.0:
+            raise UnreachableTargetError("the fake catheter cannot reach that heading")
+        samples = []
+        final = controller.pressures_for(target)
+        x0 = session.measure_pose()
+        samples.append(FakeSample(session.now_s(), "initial", None,
+                                  session.read_pressures_kpa(), session.stage_mm(), None, x0))
+        on_sample(samples[-1])
+        for k in range(1, steps + 1):
+            if self.hold is not None and k == self.hold_at:
+                self.reached.set()
+                deadline = time.monotonic() + WAIT_S
+                while not (self.hold.wait(0.01) or cancel.is_set()
+                           or time.monotonic() > deadline):
+                    pass
+            p = final * k / steps
+            session.set_pressures_kpa(p)
+            session.wait_s(0.5)
+            x, y, _ = toy_pose(p, session.stage_mm()).as_array(3)
+            predicted = (float(x), float(y), None)  # like a position-only model
+            samples.append(FakeSample(session.now_s(), "execute", p,
+                                      session.read_pressures_kpa(), session.stage_mm(),
+                                      predicted, None))
+            on_sample(samples[-1])
+        pose = session.measure_pose()
+        samples.append(FakeSample(session.now_s(), "final", final, session.read_pressures_kpa(),
+                                  session.stage_mm(), None, pose))
+        on_sample(samples[-1])
+        err_deg = None if target.theta_deg is None else abs(pose.theta_deg - target.theta_deg)
+        return FakeResult(target, pose, float(np.hypot(pose.x_mm - target.x_mm,
+                                                       pose.y_mm - target.y_mm)),
+                          err_deg, 0.5 * steps, samples,
+                          FakePlan(np.outer(np.arange(1, steps + 1) / steps, final)),
+                          images_used=min(imaging_budget, steps - 1))
+
+    def train_model(self, kind, dataset, preset="fast", seed=0, state_columns=None,
+                    progress=None):
+        self.trained.append((kind, preset))
+        for done in range(1, 4):
+            if progress is not None:
+                progress(FakeProgress("joint", done, 3))
+        columns = tuple(state_columns or dataset.state_columns)
+        return FakeModel(kind, columns), {"kind": kind, "rmse_mm": np.float64(0.25)}
+
+    @staticmethod
+    def save_model(model: FakeModel, folder: Path) -> Path:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "model.json").write_text(json.dumps(
+            {"kind": model.kind, "state_columns": list(model.state_columns_)}))
+        return folder
+
+    @staticmethod
+    def load_model(folder: Path) -> FakeModel:
+        data = json.loads((Path(folder) / "model.json").read_text())
+        return FakeModel(data["kind"], tuple(data["state_columns"]))
+
+    def toolkit(self, experiments: dict[str, ExperimentSpec] | None = None) -> Toolkit:
+        return Toolkit(train_model=self.train_model, save_model=self.save_model,
+                       load_model=self.load_model, build_controller=FakeController,
+                       make_target=FakeTarget, run_trial=self.run_trial,
+                       experiments=experiments or {})
+
+
+def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
+    values: dict[str, Any] = dict(data_dir=tmp_path / "data", scene_enabled=False,
+                                  bootstrap="off", stream_interval_s=0.05, trial_steps=4)
+    values.update(overrides)
+    return Settings(**values)
+
+@dataclass
+class Console:
+    """A running app on fakes: the client, its session and toolkit."""
+
+    client: TestClient
+    session: FakeSession
+    fakes: FakeToolkit
+    headers: dict[str, str]
+
+    @property
+    def state(self):
+        return self.client.app.state.console
+
+    def wait_job(self, job_id: int, states=("succeeded", "failed", "cancelled")) -> dict:
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline:
+            job = self.client.get(f"/api/v1/jobs/{job_id}").json()
+            if job["state"] in states:
+                return job
+            time.sleep(0.01)
+        raise AssertionError(f"job {job_id} never reached {states}: {job}")
+
+    def post(self, url: str, headers: dict[str, str] | None = None, **kwargs) -> Any:
+        return self.client.post(url, headers={**self.headers, **(headers or {})}, **kwargs)
+
+    def collect(self, sizes=(30, 30), name: str | None = None) -> int:
+        body = {"trial_sizes": list(sizes), "seed": 1, **({"name": name} if name else {})}
+        r = self.post("/api/v1/datasets/collect", json=body)
+        assert r.status_code == 202, r.text
+        job = self.wait_job(r.json()["id"])
+        assert job["state"] == "succeeded", job
+        return job["result"]["dataset_id"]
+
+    def train(self, dataset_id: int, kind: str = "ssm", activate: bool = True) -> int:
+        r = self.post("/api/v1/models/train",
+                      json={"dataset_id": dataset_id, "kind": kind, "activate": activate})
+        assert r.status_code == 202, r.text
+        job = self.wait_job(r.json()["id"])
+        assert job["state"] == "succeeded", job
+        return job["result"]["model_id"]
+
+
+@contextmanager
+def running_console(tmp_path: Path, fakes: FakeToolkit | None = None,
+                    experiments: dict[str, ExperimentSpec] | None = None, **overrides: Any
+                    ) -> Iterator[Console]:
+    session = FakeSession()
+    fakes = fakes or FakeToolkit()
+    settings = make_settings(tmp_path, **overrides)
+    app = create_app(settings, open_rig=lambda _config: session,
+                     toolkit=fakes.toolkit(experiments))
+    headers = {"Authorization": f"Bearer {TOKEN}"} if settings.api_token else {}
+    with TestClient(app) as client:
+        yield Console(client, session, fakes, headers)
