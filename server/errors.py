@@ -29,3 +29,7 @@ class AuthError(ConsoleError, PermissionError):
 
 class UnavailableError(ConsoleError, RuntimeError):
     """A feature this build or this rig does not offer (no experiment runner installed)."""
+
+
+class QueryError(ConsoleError, ValueError):
+    """A list query the console cannot answer (sorting by a field that does not exist)."""

@@ -62,9 +62,12 @@ def _lazy(module: str, name: str) -> Callable[..., Any]:
 class ExperimentSpec:
     """How the console runs one of the paper's experiments.
 
-    ``run(session, controllers, out_dir, seed, on_attempt)`` drives the rig and calls
-    ``on_attempt`` with each finished Attempt (method, target, target_id, attempt, status,
-    imaging_budget, result: TrialResult); ``state_columns`` are the states its models use.
+    ``run(session, controllers, out_dir, seed, on_attempt, on_sample)`` drives the rig; it
+    calls ``on_sample(start, sample)`` with each TrialSample as it is taken (``start``: the
+    AttemptStart it belongs to: experiment, method, target_id, attempt, target,
+    imaging_budget, steps, stage_offset_mm) and ``on_attempt`` with each finished Attempt
+    (method, target_id, attempt, status, result: TrialResult, extra); ``state_columns`` are
+    the states its models use.
     """
 
     state_columns: tuple[str, ...]
@@ -80,17 +83,19 @@ def paper_experiments() -> dict[str, ExperimentSpec]:
         return {}
     specs: dict[str, ExperimentSpec] = {}
     if hasattr(module, "run_exp1"):
-        def exp1(session, controllers, out_dir, seed, on_attempt):
+        def exp1(session, controllers, out_dir, seed, on_attempt, on_sample):
             config = module.Exp1Config(seed=seed)
-            return module.run_exp1(session, controllers, out_dir, config, progress=on_attempt)
+            return module.run_exp1(session, controllers, out_dir, config, progress=on_attempt,
+                                    on_sample=on_sample)
 
         default = module.Exp1Config()
         specs["exp1"] = ExperimentSpec(("x_mm", "y_mm"),
                                        default.n_targets * len(default.imaging_budgets), exp1)
     if hasattr(module, "run_exp2"):
-        def exp2(session, controllers, out_dir, seed, on_attempt):
+        def exp2(session, controllers, out_dir, seed, on_attempt, on_sample):
             config = module.Exp2Config(seed=seed)
-            return module.run_exp2(session, controllers, out_dir, config, progress=on_attempt)
+            return module.run_exp2(session, controllers, out_dir, config, progress=on_attempt,
+                                    on_sample=on_sample)
 
         from controllers.phantom import load_phantom
 
@@ -589,7 +594,8 @@ def run_train_job(ctx: JobContext) -> dict[str, Any]:
 
 def run_experiment_job(ctx: JobContext) -> dict[str, Any]:
     """Exp 1 or Exp 2 as one job: the experiment script drives the rig, and each attempt
-    it reports becomes a stored trial labelled with the experiment."""
+    becomes a stored trial labelled with the experiment, its samples committed as they
+    arrive (like a single trial's)."""
     p = ctx.params
     name = p["experiment"]
     spec = ctx.toolkit.experiments.get(name)
@@ -600,24 +606,35 @@ def run_experiment_job(ctx: JobContext) -> dict[str, Any]:
     controllers = {m: _controller(ctx, m, row) for m, row in rows.items()}
     expected = spec.attempts_per_method * len(methods)
     trial_ids: list[int] = []
+    open_trial: dict[Any, TrialRecorder] = {}  # the attempt whose samples are arriving
+
+    def on_sample(start: Any, sample: Any) -> None:
+        if start not in open_trial:
+            open_trial.clear()
+            target = {"x_mm": start.target.x_mm, "y_mm": start.target.y_mm,
+                      "theta_deg": start.target.theta_deg}
+            open_trial[start] = TrialRecorder(
+                ctx, rows[start.method], start.method, target, start.steps,
+                start.imaging_budget, start.stage_offset_mm, experiment=name)
+        open_trial[start].sample(sample)
 
     def on_attempt(attempt: Any) -> None:
-        target = {"x_mm": attempt.target.x_mm, "y_mm": attempt.target.y_mm,
-                  "theta_deg": attempt.target.theta_deg}
-        extra = to_json(getattr(attempt, "extra", {}))
-        recorder = TrialRecorder(ctx, rows[attempt.method], attempt.method, target,
-                                 len(attempt.result.plan.pressures_kpa), attempt.imaging_budget,
-                                 extra.get("stage_offset_mm"), experiment=name)
-        for sample in attempt.result.samples:
-            recorder.sample(sample)
+        (recorder,) = open_trial.values()
+        open_trial.clear()
         recorder.finish(attempt.result, attempt={
             "target_id": attempt.target_id, "attempt": attempt.attempt,
-            "status": attempt.status, **extra})
+            "status": attempt.status, **to_json(getattr(attempt, "extra", {}))})
         trial_ids.append(recorder.trial_id)
         ctx.progress(min(len(trial_ids) / expected, 0.99),
                      f"{len(trial_ids)} of {expected} attempts")
 
     out_dir = ctx.registry.data_dir / "experiments" / f"{name}-job{ctx.job_id}"
-    outcome = spec.run(ctx.rig, controllers, out_dir, int(p.get("seed") or 0), on_attempt)
+    try:
+        outcome = spec.run(ctx.rig, controllers, out_dir, int(p.get("seed") or 0), on_attempt,
+                           on_sample)
+    except BaseException as e:
+        for recorder in open_trial.values():  # the attempt it stopped in
+            recorder.fail(e)
+        raise
     files = {k: str(v) for k, v in getattr(outcome, "files", {}).items()}
     return {"experiment": name, "trial_ids": trial_ids, "files": files}

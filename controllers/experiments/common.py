@@ -1,7 +1,8 @@
 """What both experiments share: resting the catheter, trial records, CSV and plots.
 
 Every attempt becomes one trial record, written as a JSON line (the server's trial schema
-can import these lines; until then they are the record).
+can import these lines; until then they are the record). A caller that stores trials as
+they happen passes ``on_sample``: it gets every sample with the AttemptStart it belongs to.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import json
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +23,7 @@ from controllers.control import (
     StableDetector,
     Target,
     TrialResult,
+    TrialSample,
     run_open_loop_trial,
     trial_summary,
 )
@@ -33,6 +36,30 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 MAX_REST_S = 60.0
+
+
+@dataclass(frozen=True)
+class AttemptStart:
+    """Which attempt the samples now arriving belong to (the Attempt comes when it ends)."""
+
+    experiment: str
+    method: str
+    target_id: int
+    attempt: int
+    target: Target
+    imaging_budget: int
+    steps: int
+    stage_offset_mm: float | None = None
+
+
+SampleCallback = Callable[[AttemptStart, TrialSample], None]
+"""``on_sample(start, sample)`` for every sample of every attempt, as it is taken."""
+
+
+def sample_callback(on_sample: SampleCallback | None, start: AttemptStart
+                    ) -> Callable[[TrialSample], None] | None:
+    """The per-trial ``on_sample`` of run_open_loop_trial for one attempt."""
+    return None if on_sample is None else partial(on_sample, start)
 
 
 @dataclass

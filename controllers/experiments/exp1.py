@@ -21,10 +21,13 @@ import numpy as np
 from controllers.control import Controller, Target
 from controllers.experiments.common import (
     Attempt,
+    AttemptStart,
     RecordWriter,
+    SampleCallback,
     attempt,
     plot_errors,
     plot_positions,
+    sample_callback,
     settle,
     write_csv,
 )
@@ -76,8 +79,12 @@ def draw_targets(session: RigSession, config: Exp1Config) -> list[Target]:
 
 def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir: Path,
              config: Exp1Config | None = None,
-             progress: Callable[[Attempt], None] | None = None) -> Exp1Outcome:
-    """Run Exp 1 through `session` (claimed by the caller) and write its report."""
+             progress: Callable[[Attempt], None] | None = None,
+             on_sample: SampleCallback | None = None) -> Exp1Outcome:
+    """Run Exp 1 through `session` (claimed by the caller) and write its report.
+
+    `progress` gets each finished Attempt; `on_sample` each sample as it is taken.
+    """
     config = config or Exp1Config()
     out_dir.mkdir(parents=True, exist_ok=True)
     for method, c in controllers.items():
@@ -91,8 +98,11 @@ def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir
         for controller in controllers.values():
             for i, target in enumerate(targets, start=1):
                 settle(session, np.zeros(session.n_inputs))
+                start = AttemptStart("exp1", controller.method, i, 1, target, budget,
+                                     config.steps)
                 item = attempt(session, controller, target, config.steps, experiment="exp1",
-                               target_id=i, index=1, imaging_budget=budget)
+                               target_id=i, index=1, imaging_budget=budget,
+                               on_sample=sample_callback(on_sample, start))
                 writer.write(item)
                 outcome.attempts.append(item)
                 if progress is not None:

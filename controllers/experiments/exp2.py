@@ -23,9 +23,12 @@ import numpy as np
 from controllers.control import Controller, Target, TrialResult, run_open_loop_trial
 from controllers.experiments.common import (
     Attempt,
+    AttemptStart,
     RecordWriter,
+    SampleCallback,
     plot_errors,
     plot_positions,
+    sample_callback,
     settle,
     write_csv,
 )
@@ -74,8 +77,11 @@ def intermediate_pose(controller: Controller, x0: np.ndarray, target: Target
 
 def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir: Path,
              config: Exp2Config | None = None, phantom: Phantom | None = None,
-             progress: Callable[[Attempt], None] | None = None) -> Exp2Outcome:
+             progress: Callable[[Attempt], None] | None = None,
+             on_sample: SampleCallback | None = None) -> Exp2Outcome:
     """Run Exp 2 through `session` (claimed by the caller) and write its report.
+
+    `progress` gets each finished Attempt; `on_sample` each sample as it is taken.
 
     The stage is homed first: the attempts move it, and the models' frame is the one the
     training data were recorded in, with the stage at home.
@@ -112,8 +118,11 @@ def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir
                     raise SafetyLimitError(
                         f"{method}, target {spec.id}: the stage would need {offset_mm:.1f} mm, "
                         f"beyond its limits")
+                start = AttemptStart("exp2", method, spec.id, j, target,
+                                     config.imaging_budget, config.steps, offset_mm)
                 result = run_open_loop_trial(session, controller, aim, config.steps,
-                                             config.imaging_budget, offset_mm)
+                                             config.imaging_budget, offset_mm,
+                                             on_sample=sample_callback(on_sample, start))
                 scored = TrialResult(target, result.final_pose,
                                      target.position_error_mm(result.final_pose),
                                      target.orientation_error_deg(result.final_pose),

@@ -48,8 +48,8 @@ class TrainConfig(BaseModel):
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(batch_size=8, lr=1e-3, max_epochs=200, decoder_epochs=50,
                          schedule="paper"),
-    "fast": TrainConfig(batch_size=128, lr=5e-3, max_epochs=80, schedule="joint",
-                        lr_schedule="cosine", patience=15),
+    "fast": TrainConfig(batch_size=128, lr=1e-2, max_epochs=100, decoder_epochs=20,
+                        schedule="joint", lr_schedule="cosine", patience=15),
 }
 
 

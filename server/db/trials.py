@@ -6,11 +6,16 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import Select, func, select
+from sqlalchemy import ColumnElement, Select, func, select
 from sqlalchemy.orm import Session, selectinload
 
 from server.db.tables import TrialRow, TrialSampleRow
-from server.errors import NotFoundError
+from server.errors import NotFoundError, QueryError
+
+SORTABLE_FIELDS = (
+    "id", "started_at", "experiment", "controller", "model_id", "status",
+    "position_error_mm", "orientation_error_deg", "time_to_stable_s",
+)
 
 
 @dataclass(frozen=True)
@@ -34,6 +39,30 @@ class TrialFilter:
             if value is not None:
                 query = query.where(getattr(TrialRow, name) == value)
         return query
+
+
+@dataclass(frozen=True)
+class TrialSort:
+    """The order of a trial list: one field, NULLs last either way, ties broken by id."""
+
+    field: str = "id"
+    descending: bool = True
+
+    @classmethod
+    def parse(cls, text: str) -> TrialSort:
+        """``"position_error_mm"`` ascending, ``"-started_at"`` descending."""
+        name = text[1:] if text.startswith("-") else text
+        if name not in SORTABLE_FIELDS:
+            raise QueryError(f"cannot sort trials by {name!r}; sortable fields: "
+                             + ", ".join(SORTABLE_FIELDS))
+        return cls(name, text.startswith("-"))
+
+    def order_by(self) -> list[ColumnElement]:
+        column, tie = getattr(TrialRow, self.field), TrialRow.id
+        keys = [column.is_(None)]  # False before True: NULLs last
+        for key in (column, tie):
+            keys.append(key.desc() if self.descending else key.asc())
+        return keys
 
 
 def create_trial(session: Session, **fields: Any) -> TrialRow:
@@ -69,11 +98,12 @@ def get_trial(session: Session, trial_id: int, with_samples: bool = False) -> Tr
 
 
 def list_trials(
-    session: Session, where: TrialFilter, offset: int = 0, limit: int = 50
+    session: Session, where: TrialFilter, offset: int = 0, limit: int = 50,
+    sort: TrialSort = TrialSort(),
 ) -> tuple[list[TrialRow], int]:
     query = where.apply(select(TrialRow))
     total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
-    rows = session.scalars(query.order_by(TrialRow.id.desc()).offset(offset).limit(limit))
+    rows = session.scalars(query.order_by(*sort.order_by()).offset(offset).limit(limit))
     return list(rows), total
 
 

@@ -9,14 +9,18 @@ import socket
 import threading
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
+from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 from server_fakes import FakeTarget, running_console
 
+from controllers.experiments import AttemptStart
 from controllers.metrics_tables import table1_row
 from hardware.dataset import CSV_NAME
+from hardware.errors import EStopLatchedError
+from server.db import trials as trial_store
 from server.worker import ExperimentSpec
 
 API = "/api/v1"
@@ -172,6 +176,42 @@ def test_trial_filters_paging_and_export(ready):
     assert client.get(f"{API}/trials", params={"limit": 0}).status_code == 422
 
 
+def test_trials_sort_by_a_field_with_nulls_last_across_pages_and_in_the_export(ready):
+    console, _, _ = ready
+    centre = inside(console)
+    for dy_mm in (4.0, -1.0, 2.0):  # the toy plant's x error grows with |y|
+        run_trial(console, target={**centre, "y_mm": centre["y_mm"] + dy_mm})
+    r = console.post(f"{API}/jobs", json={"target": {**centre, "theta_deg": 85.0},
+                                          "controller": "ssm"})
+    assert console.wait_job(r.json()["id"])["state"] == "failed"  # no error: sorts last
+    client = console.client
+
+    def listed(sort: str, **params) -> list[dict]:
+        r = client.get(f"{API}/trials", params={"sort": sort, **params})
+        assert r.status_code == 200, r.text
+        return r.json()["items"]
+
+    by_error = listed("position_error_mm")
+    errors = [t["position_error_mm"] for t in by_error]
+    assert errors[-1] is None and errors[:3] == sorted(errors[:3]) and len(set(errors)) == 4
+    worst_first = [t["position_error_mm"] for t in listed("-position_error_mm")]
+    assert worst_first == [*sorted(errors[:3], reverse=True), None]
+    pages = [t["id"] for k in range(4) for t in listed("position_error_mm", limit=1, offset=k)]
+    assert pages == [t["id"] for t in by_error]
+    ids = [t["id"] for t in listed("id")]
+    assert ids == sorted(ids) and [t["id"] for t in listed("-id")] == ids[::-1]
+    assert [t["id"] for t in client.get(f"{API}/trials").json()["items"]] == ids[::-1]
+    assert [t["status"] for t in listed("status")] == ["failed", *["succeeded"] * 3]
+    exported = list(csv.DictReader(io.StringIO(client.get(
+        f"{API}/trials/export.csv", params={"sort": "-position_error_mm"}).text)))
+    assert [int(row["id"]) for row in exported] == [t["id"] for t in by_error[2::-1]] + [
+        by_error[3]["id"]]
+    for bad in ("bogus", "--id", "-provenance"):
+        for url in (f"{API}/trials", f"{API}/trials/export.csv"):
+            r = client.get(url, params={"sort": bad})
+            assert r.status_code == 422 and bad.lstrip("-") in r.json()["detail"], (url, r.text)
+
+
 @pytest.mark.parametrize("body, reason", [
     ({"target": {"x_mm": "nan", "y_mm": 0.0}}, "target.x_mm"),
     ({"controller": "magic"}, "controller"),
@@ -265,21 +305,43 @@ class FakeAttempt:
     extra: dict = field(default_factory=dict)
 
 
-def test_an_experiment_runs_as_one_job_of_labelled_trials(tmp_path):
+def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp_path):
     calls = []
+    stored: list[tuple[str, int]] = []  # (status, samples in the store) after each sample
 
-    def fake_exp1(session, controllers, out_dir, seed, on_attempt):
+    def store_after(on_sample):
+        def record(start, sample):
+            on_sample(start, sample)
+            with console.state.db.session() as s:
+                (row,), _ = trial_store.list_trials(s, trial_store.TrialFilter(), 0, 1)
+                stored.append((row.status, len(trial_store.get_trial(s, row.id, True).samples)))
+        return record
+
+    def fake_exp1(session, controllers, out_dir, seed, on_attempt, on_sample):
         calls.append((sorted(controllers), seed))
         for i, (method, controller) in enumerate(controllers.items(), start=1):
             target = FakeTarget(**inside(console))
+            start = AttemptStart("exp1", method, i, 1, target, 0, 3, stage_offset_mm=12.5)
             result = console.fakes.run_trial(session, controller, target, 3,
-                                             on_sample=lambda _s: None)
-            on_attempt(FakeAttempt(method, target, i, 1, "ok", 0, result,
-                                   {"stage_offset_mm": 12.5}))
+                                             on_sample=partial(store_after(on_sample), start))
+            on_attempt(FakeAttempt(method, target, i, 1, "ok", 0, result, {"seed": 7}))
         return SimpleNamespace(files={"report": out_dir / "report.md"})
 
-    spec = ExperimentSpec(("x_mm", "y_mm"), 1, fake_exp1)
-    with running_console(tmp_path, experiments={"exp1": spec}) as console:
+    def failing_exp2(session, controllers, out_dir, seed, on_attempt, on_sample):
+        (method, controller), = controllers.items()
+        target = FakeTarget(**inside(console), theta_deg=10.0)
+        start = AttemptStart("exp2", method, 1, 1, target, 0, 3)
+
+        def stop_at_the_second(sample):
+            on_sample(start, sample)
+            if sample.phase == "execute":
+                raise EStopLatchedError("the operator pressed the e-stop")
+
+        console.fakes.run_trial(session, controller, target, 3, on_sample=stop_at_the_second)
+
+    experiments = {"exp1": ExperimentSpec(("x_mm", "y_mm"), 1, fake_exp1),
+                   "exp2": ExperimentSpec(("x_mm", "y_mm", "theta_deg"), 1, failing_exp2)}
+    with running_console(tmp_path, experiments=experiments) as console:
         dataset_id = console.collect()
         console.train(dataset_id)  # full pose: not for Exp 1
         r = console.post(f"{API}/experiments", json={"experiment": "exp1",
@@ -294,15 +356,27 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials(tmp_path):
         job = console.wait_job(r.json()["id"])
         assert job["state"] == "succeeded", job
         assert calls == [(["ssm"], 3)]
+        assert stored == [("running", k) for k in range(1, 3 + 2 + 1)]  # each sample at once
         assert job["result"]["files"]["report"].endswith("report.md")
         trials = console.client.get(f"{API}/trials", params={"experiment": "exp1"}).json()
         assert trials["total"] == 1 and trials["items"][0]["id"] == job["result"]["trial_ids"][0]
         detail = console.client.get(f"{API}/trials/{trials['items'][0]['id']}").json()
         assert detail["model_id"] == 2 and len(detail["samples"]) == 3 + 2
-        assert detail["provenance"]["attempt"]["status"] == "ok"
+        assert detail["status"] == "succeeded" and detail["steps"] == 3
+        assert detail["provenance"]["attempt"] == {"target_id": 1, "attempt": 1,
+                                                   "status": "ok", "seed": 7}
         assert detail["stage_offset_mm"] == 12.5
         table = console.client.get(f"{API}/summary/table1").json()
         assert [row["controller"] for row in table] == ["ssm"]
+
+        r = console.post(f"{API}/experiments", json={"experiment": "exp2",
+                                                     "controllers": ["ssm"]})
+        assert console.wait_job(r.json()["id"])["state"] == "cancelled"
+        (stopped,) = console.client.get(f"{API}/trials",
+                                        params={"experiment": "exp2"}).json()["items"]
+        assert stopped["status"] == "cancelled" and "e-stop" in stopped["error"]
+        detail = console.client.get(f"{API}/trials/{stopped['id']}").json()
+        assert [x["phase"] for x in detail["samples"]] == ["initial", "execute"]
 
 
 def test_stream_sends_state_and_job_events(ready):

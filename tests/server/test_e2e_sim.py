@@ -88,6 +88,12 @@ def test_exp1_runs_as_a_job_and_its_table_matches_the_report(tmp_path):
         assert job["state"] == "succeeded", job
         trials = client.get(f"{API}/trials", params={"experiment": "exp1"}).json()
         assert trials["total"] == len(job["result"]["trial_ids"]) == 6
+        for item in trials["items"]:  # every sample of every attempt, stored as it came
+            trial = client.get(f"{API}/trials/{item['id']}").json()
+            phases = [s["phase"] for s in trial["samples"]]
+            assert phases[0] == "initial" and "move" in phases and phases[-1] == "settle"
+            assert trial["final_pose"] == trial["samples"][-1]["measured_pose"]
+            assert trial["initial_pose"] == trial["samples"][0]["measured_pose"]
         (row,) = client.get(f"{API}/summary/table1").json()
         report = (tmp_path / "experiments" / f"exp1-job{job['id']}" / "report.md").read_text()
         assert f"| ssm | 6 | {row['avg_mm']:.2f} | {row['std_mm']:.2f} |" in report

@@ -45,6 +45,16 @@ def trial_filter(
 FilterDep = Annotated[trial_store.TrialFilter, Depends(trial_filter)]
 
 
+def trial_sort(
+    sort: Annotated[str, Query(description="a field (" + ", ".join(trial_store.SORTABLE_FIELDS)
+                               + "); a leading '-' sorts descending; NULLs come last")] = "-id",
+) -> trial_store.TrialSort:
+    return trial_store.TrialSort.parse(sort)
+
+
+SortDep = Annotated[trial_store.TrialSort, Depends(trial_sort)]
+
+
 def _pose(row: Any, prefix: str) -> PosePublic | None:
     x, y = getattr(row, f"{prefix}_x_mm"), getattr(row, f"{prefix}_y_mm")
     if x is None or y is None:
@@ -86,21 +96,22 @@ def _pair(values: list[Any] | None) -> list[Any]:
 
 
 @router.get("", response_model=Page[TrialPublic])
-def list_trials(console: ConsoleDep, where: FilterDep, offset: int = Query(0, ge=0),
+def list_trials(console: ConsoleDep, where: FilterDep, sort: SortDep,
+                offset: int = Query(0, ge=0),
                 limit: int = Query(50, ge=1, le=500)) -> Page[TrialPublic]:
-    """Newest first."""
+    """Newest first unless `sort` says otherwise."""
     with console.db.session() as s:
-        rows, total = trial_store.list_trials(s, where, offset, limit)
+        rows, total = trial_store.list_trials(s, where, offset, limit, sort)
         items = [trial_public(r) for r in rows]
     return Page[TrialPublic](items=items, total=total, offset=offset, limit=limit)
 
 
 @router.get("/export.csv", response_class=Response,
             responses={200: {"content": {"text/csv": {}}}})
-def export_trials(console: ConsoleDep, where: FilterDep) -> Response:
-    """Every trial matching the filters, one row each (newest first)."""
+def export_trials(console: ConsoleDep, where: FilterDep, sort: SortDep) -> Response:
+    """Every trial matching the filters, one row each, in the order `sort` names."""
     with console.db.session() as s:
-        rows, _ = trial_store.list_trials(s, where, 0, 1_000_000)
+        rows, _ = trial_store.list_trials(s, where, 0, 1_000_000, sort)
         table = [[_csv_value(getattr(r, c)) for c in TRIAL_CSV_COLUMNS] for r in rows]
     return _csv(TRIAL_CSV_COLUMNS, table, "trials.csv")
 
