@@ -89,9 +89,8 @@ def collect_dataset(
                 raise CollectionInterruptedError(
                     f"trial {trial} step {step}: {e}; {len(rows)} samples kept", partial
                 ) from e
-            measured = session.read_pressures_kpa()
-            stage = session.stage_mm()
-            t = session.now_s()
+            status = session.status()  # pressures and stage in one exchange
+            measured, stage, t = status.pressures_kpa, status.stage_mm, status.time_s
             direction = rng.choice((-1.0, 1.0), size=n_in)
             magnitude = rng.integers(0, protocol.max_step_kpa + 1, size=n_in)
             q = np.clip(q + direction * magnitude, low, high)

@@ -5,6 +5,10 @@ and recorded in the store, so a later start finds the rows and returns at once; 
 was deleted is rebuilt from the cached folders without collecting or training again. The
 preset ``paper`` uses the paper's protocol (2,586 samples) and the ``paper`` training preset;
 ``small`` a short protocol and the ``fast`` preset (a quick first look); ``off`` skips it.
+
+Besides the active full-state model per kind, it trains the variants the experiments need
+(Exp 1 plans on x, y only: ``default-<kind>-xy``), inactive, so that a first start can run
+every experiment. With ``small`` they add about as much training as the defaults (seconds).
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from hardware.dataset import MANIFEST_NAME, Dataset
-from hardware.errors import ConfigError
+from hardware.errors import ConfigError, DatasetError
 from hardware.session import RigSession
 from server.db.tables import DatasetRow
 from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry, to_json
@@ -25,7 +29,8 @@ from server.worker import training_fraction
 log = logging.getLogger(__name__)
 
 BootstrapProgress = Callable[[str, int, int], None]
-"""progress(step, done, total): step is "collect" or "train <kind>"."""
+"""progress(step, done, total): step is "collect", "train <kind>" or, for the variant an
+experiment needs, "train <kind>-<states>" (e.g. "train nink-xy")."""
 
 DEFAULT_DATASET = "default"
 DEFAULT_KINDS = tuple(dict.fromkeys(CONTROLLER_MODEL_KIND.values()))
@@ -46,13 +51,24 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
     report = progress or (lambda step, done, total: None)
     dataset_row = _default_dataset(settings, session, registry, toolkit, report)
     preset = TRAINING_PRESET[settings.bootstrap]
-    for kind in DEFAULT_KINDS:
-        if registry.list_models(kind):
-            continue
-        try:
-            _default_model(kind, dataset_row, preset, registry, toolkit, report)
-        except ConfigError as e:
-            log.error("no default %s model: %s", kind, e)
+    full = tuple(dataset_row.state_columns)
+    needed = dict.fromkeys(tuple(spec.state_columns) for spec in toolkit.experiments.values())
+    for columns in (full, *(c for c in needed if c != full)):
+        for kind in DEFAULT_KINDS:
+            if any(tuple(m.state_columns) == columns for m in registry.list_models(kind)):
+                continue
+            try:
+                _default_model(kind, None if columns == full else columns, dataset_row, preset,
+                               registry, toolkit, report)
+            except (ConfigError, DatasetError) as e:
+                log.error("no default %s model on %s: %s", kind, ", ".join(columns), e)
+
+
+def states_suffix(state_columns: tuple[str, ...] | None) -> str:
+    """"" for the dataset's own states, "-xy" for ("x_mm", "y_mm"): model names say which."""
+    if state_columns is None:
+        return ""
+    return "-" + "".join(c.split("_")[0] for c in state_columns)
 
 
 def _default_dataset(settings: Settings, session: RigSession, registry: ModelRegistry,
@@ -75,9 +91,13 @@ def _default_dataset(settings: Settings, session: RigSession, registry: ModelReg
     return registry.add_dataset(dataset, DEFAULT_DATASET, "bootstrap", OPERATOR)
 
 
-def _default_model(kind: str, dataset_row: DatasetRow, preset: str, registry: ModelRegistry,
-                   toolkit: Any, report: BootstrapProgress) -> None:
-    name = f"default-{kind}"
+def _default_model(kind: str, state_columns: tuple[str, ...] | None, dataset_row: DatasetRow,
+                   preset: str, registry: ModelRegistry, toolkit: Any,
+                   report: BootstrapProgress) -> None:
+    """Register (cached) or train one default model; only the full-state one is active."""
+    suffix = states_suffix(state_columns)
+    name = f"default-{kind}{suffix}"
+    activate = state_columns is None
     folder = registry.models_dir / name
     if folder.is_dir():
         log.info("registering the cached model %s", folder)
@@ -85,18 +105,18 @@ def _default_model(kind: str, dataset_row: DatasetRow, preset: str, registry: Mo
         metrics = to_json(model.manifest).get("metrics", {})
         registry.add_model(model, name=name, kind=kind, dataset_id=dataset_row.id,
                            preset=preset, seed=BOOTSTRAP_SEED, metrics=metrics,
-                           operator=OPERATOR, activate=True, folder=Path(folder))
+                           operator=OPERATOR, activate=activate, folder=Path(folder))
         return
-    log.info("first start: training the default %s model (preset %s)", kind, preset)
+    log.info("first start: training the default %s model (preset %s)", name, preset)
     dataset = Dataset.load(dataset_row.path)
-    step = f"train {kind}"
+    step = f"train {kind}{suffix}"
 
     def on_progress(update: Any) -> None:
         report(step, int(100 * training_fraction(update)), 100)
 
     model, train_report = toolkit.train_model(kind, dataset, preset=preset, seed=BOOTSTRAP_SEED,
-                                              state_columns=None, progress=on_progress)
+                                              state_columns=state_columns, progress=on_progress)
     registry.add_model(model, name=name, kind=kind, dataset_id=dataset_row.id, preset=preset,
                        seed=BOOTSTRAP_SEED, metrics=to_json(train_report), operator=OPERATOR,
-                       activate=True)
+                       activate=activate)
     report(step, 100, 100)
