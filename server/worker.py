@@ -338,6 +338,12 @@ class Worker:
         self.bus.publish("job", job_id=job_id, state="running", progress=fraction,
                          message=message)
 
+    def clear_predicted(self, job_id: int) -> None:
+        """A new trial of the job (an experiment's next attempt) starts a fresh plan path."""
+        with self._lock:
+            if self._active is not None and self._active.job_id == job_id:
+                self._active = replace(self._active, predicted_states=())
+
     def add_predicted(self, job_id: int, state: tuple[float, ...]) -> None:
         with self._lock:
             if self._active is not None and self._active.job_id == job_id:
@@ -459,6 +465,7 @@ class TrialRecorder:
                 provenance={"rig": provenance, "model": model_row.name,
                             "model_kind": model_row.kind},
             ).id
+        ctx.worker.clear_predicted(ctx.job_id)
         ctx.worker.bus.publish("trial", trial_id=self.trial_id, job_id=ctx.job_id,
                                status="running")
 

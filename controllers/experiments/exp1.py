@@ -98,11 +98,11 @@ def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir
         for controller in controllers.values():
             for i, target in enumerate(targets, start=1):
                 settle(session, np.zeros(session.n_inputs))
-                start = AttemptStart("exp1", controller.method, i, 1, target, budget,
+                begun = AttemptStart("exp1", controller.method, i, 1, target, budget,
                                      config.steps)
                 item = attempt(session, controller, target, config.steps, experiment="exp1",
                                target_id=i, index=1, imaging_budget=budget,
-                               on_sample=sample_callback(on_sample, start))
+                               on_sample=sample_callback(on_sample, begun))
                 writer.write(item)
                 outcome.attempts.append(item)
                 if progress is not None:

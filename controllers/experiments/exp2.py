@@ -118,11 +118,11 @@ def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir
                     raise SafetyLimitError(
                         f"{method}, target {spec.id}: the stage would need {offset_mm:.1f} mm, "
                         f"beyond its limits")
-                start = AttemptStart("exp2", method, spec.id, j, target,
+                begun = AttemptStart("exp2", method, spec.id, j, target,
                                      config.imaging_budget, config.steps, offset_mm)
                 result = run_open_loop_trial(session, controller, aim, config.steps,
                                              config.imaging_budget, offset_mm,
-                                             on_sample=sample_callback(on_sample, start))
+                                             on_sample=sample_callback(on_sample, begun))
                 scored = TrialResult(target, result.final_pose,
                                      target.position_error_mm(result.final_pose),
                                      target.orientation_error_deg(result.final_pose),

@@ -29,12 +29,11 @@ from server.api.schemas import (
     TrialDetail,
     TrialPublic,
 )
+from server.db.trials import SORTABLE_FIELDS
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 CHROMIUM_ARGS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader",
                  "--disable-dev-shm-usage"]
-SORTABLE = {"id", "started_at", "experiment", "controller", "model_id", "status",
-            "position_error_mm", "orientation_error_deg", "time_to_stable_s"}
 
 
 def _sample(seq: int, target: tuple[float, float], start: tuple[float, float]) -> dict:
@@ -112,7 +111,7 @@ def build_app(api: DashboardApi) -> FastAPI:
             rows = [r for r in rows if datetime.fromisoformat(r["started_at"]) < until]
         sort = q.get("sort", "-id")
         key = sort.lstrip("-")
-        if key not in SORTABLE:
+        if key not in SORTABLE_FIELDS:  # the server's own list
             raise HTTPException(422, f"cannot sort by {key}")
         present = [r for r in rows if r[key] is not None]
         present.sort(key=lambda r: r[key], reverse=sort.startswith("-"))

@@ -307,24 +307,29 @@ class FakeAttempt:
 
 def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp_path):
     calls = []
-    stored: list[tuple[str, int]] = []  # (status, samples in the store) after each sample
+    # After each sample: (trial, its status, its samples in the store, the scene's plan path).
+    stored: list[tuple[int, str, int, int]] = []
 
     def store_after(on_sample):
         def record(start, sample):
             on_sample(start, sample)
             with console.state.db.session() as s:
                 (row,), _ = trial_store.list_trials(s, trial_store.TrialFilter(), 0, 1)
-                stored.append((row.status, len(trial_store.get_trial(s, row.id, True).samples)))
+                n_samples = len(trial_store.get_trial(s, row.id, True).samples)
+            path = console.state.worker.active.predicted_states
+            stored.append((row.id, row.status, n_samples, len(path)))
         return record
 
     def fake_exp1(session, controllers, out_dir, seed, on_attempt, on_sample):
         calls.append((sorted(controllers), seed))
-        for i, (method, controller) in enumerate(controllers.items(), start=1):
-            target = FakeTarget(**inside(console))
-            start = AttemptStart("exp1", method, i, 1, target, 0, 3, stage_offset_mm=12.5)
-            result = console.fakes.run_trial(session, controller, target, 3,
-                                             on_sample=partial(store_after(on_sample), start))
-            on_attempt(FakeAttempt(method, target, i, 1, "ok", 0, result, {"seed": 7}))
+        for method, controller in controllers.items():
+            for i in (1, 2):
+                target = FakeTarget(**inside(console))
+                start = AttemptStart("exp1", method, i, 1, target, 0, 3, stage_offset_mm=12.5)
+                result = console.fakes.run_trial(
+                    session, controller, target, 3,
+                    on_sample=partial(store_after(on_sample), start))
+                on_attempt(FakeAttempt(method, target, i, 1, "ok", 0, result, {"seed": 7}))
         return SimpleNamespace(files={"report": out_dir / "report.md"})
 
     def failing_exp2(session, controllers, out_dir, seed, on_attempt, on_sample):
@@ -339,7 +344,7 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp
 
         console.fakes.run_trial(session, controller, target, 3, on_sample=stop_at_the_second)
 
-    experiments = {"exp1": ExperimentSpec(("x_mm", "y_mm"), 1, fake_exp1),
+    experiments = {"exp1": ExperimentSpec(("x_mm", "y_mm"), 2, fake_exp1),
                    "exp2": ExperimentSpec(("x_mm", "y_mm", "theta_deg"), 1, failing_exp2)}
     with running_console(tmp_path, experiments=experiments) as console:
         dataset_id = console.collect()
@@ -356,11 +361,15 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp
         job = console.wait_job(r.json()["id"])
         assert job["state"] == "succeeded", job
         assert calls == [(["ssm"], 3)]
-        assert stored == [("running", k) for k in range(1, 3 + 2 + 1)]  # each sample at once
+        first, second = job["result"]["trial_ids"]
+        # Each sample is in the store as it is taken, and each attempt starts a fresh path
+        # (the fake plans: nothing predicted at the images, one state per step).
+        assert stored == [(trial, "running", k, path) for trial in (first, second)
+                          for k, path in zip(range(1, 6), (0, 1, 2, 3, 3), strict=True)]
         assert job["result"]["files"]["report"].endswith("report.md")
         trials = console.client.get(f"{API}/trials", params={"experiment": "exp1"}).json()
-        assert trials["total"] == 1 and trials["items"][0]["id"] == job["result"]["trial_ids"][0]
-        detail = console.client.get(f"{API}/trials/{trials['items'][0]['id']}").json()
+        assert [t["id"] for t in trials["items"]] == [second, first]
+        detail = console.client.get(f"{API}/trials/{first}").json()
         assert detail["model_id"] == 2 and len(detail["samples"]) == 3 + 2
         assert detail["status"] == "succeeded" and detail["steps"] == 3
         assert detail["provenance"]["attempt"] == {"target_id": 1, "attempt": 1,
