@@ -3,8 +3,10 @@
 Everything is cached under the data directory (``datasets/default``, ``models/default-<kind>``)
 and recorded in the store, so a later start finds the rows and returns at once; a store that
 was deleted is rebuilt from the cached folders without collecting or training again. The
-preset ``paper`` uses the paper's protocol (2,586 samples) and the ``paper`` training preset;
-``small`` a short protocol and the ``fast`` preset (a quick first look); ``off`` skips it.
+preset ``paper`` uses the paper's protocol (2,586 samples), ``small`` a short one (a quick
+first look); ``off`` skips it. Both train with the ``fast`` preset, which reaches the
+``paper`` training preset's held-out error in a fraction of its time (docs/models.md);
+train with ``paper`` through the API or ``catheter train`` to reproduce the paper exactly.
 
 Besides the active full-state model per kind, it trains the variants the experiments need
 (Exp 1 plans on x, y only: ``default-<kind>-xy``), inactive, so that a first start can run
@@ -35,7 +37,7 @@ experiment needs, "train <kind>-<states>" (e.g. "train nink-xy")."""
 DEFAULT_DATASET = "default"
 DEFAULT_KINDS = tuple(dict.fromkeys(CONTROLLER_MODEL_KIND.values()))
 PROTOCOL_SIZES = {"paper": (500, 500, 500, 500, 586), "small": (150, 150, 150, 150)}
-TRAINING_PRESET = {"paper": "paper", "small": "fast"}
+TRAINING_PRESET = "fast"
 BOOTSTRAP_SEED = 0
 OPERATOR = "bootstrap"
 
@@ -50,7 +52,7 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
         return
     report = progress or (lambda step, done, total: None)
     dataset_row = _default_dataset(settings, session, registry, toolkit, report)
-    preset = TRAINING_PRESET[settings.bootstrap]
+    preset = TRAINING_PRESET
     full = tuple(dataset_row.state_columns)
     needed = dict.fromkeys(tuple(spec.state_columns) for spec in toolkit.experiments.values())
     for columns in (full, *(c for c in needed if c != full)):
