@@ -15,7 +15,8 @@ def test_train_then_evaluate_writes_artifacts_and_reports(tmp_path, capsys) -> N
         assert main(["train", "--dataset", str(data), "--kind", kind, "--max-epochs", "2",
                      "--horizon", "5", "--out", str(tmp_path / "models")]) == 0
     report = json.loads((tmp_path / "models/nink/training_report.json").read_text())
-    assert report["held_out_trials"] == [2] and len(report["history"]) == 2
+    assert report["held_out_trials"] == [2]
+    assert sum(h["phase"] == "joint" for h in report["history"]) == 2
     assert (tmp_path / "models/nink/training_curve.png").is_file()
     assert main(["evaluate", "--dataset", str(data), "--models", str(tmp_path / "models"),
                  "--out", str(tmp_path / "eval")]) == 0
