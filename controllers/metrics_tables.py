@@ -11,9 +11,9 @@ call these functions, so they print the same numbers.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from hardware.errors import ConsoleError
 
@@ -24,22 +24,30 @@ class MetricsInputError(ConsoleError, ValueError):
     """The errors handed to a table are empty, NaN or negative."""
 
 
-@dataclass(frozen=True)
-class Table1Stats:
-    """One controller's row of Table I (position errors in mm, accuracies in percent)."""
+class Table1Row(BaseModel):
+    """Exp 1 statistics of the Euclidean position errors of one controller (Table I).
+
+    Also the response schema of the console's summary endpoint, so both print one row.
+    """
+
+    model_config = ConfigDict(frozen=True)
 
     controller: str
     n_trials: int
     avg_mm: float
     std_mm: float
     max_mm: float
-    acc_1_5_pct: float
-    acc_3_5_pct: float
+    acc_1_5_pct: float = Field(..., description="share of errors <= 1.5 mm, percent")
+    acc_3_5_pct: float = Field(..., description="share of errors <= 3.5 mm, percent")
 
 
-@dataclass(frozen=True)
-class Table2Stats:
-    """One controller's row of Table II; orientation and time are None when not measured."""
+class Table2Row(BaseModel):
+    """Exp 2 position / orientation errors and mean time of one controller (Table II).
+
+    Orientation and time are None when not measured.
+    """
+
+    model_config = ConfigDict(frozen=True)
 
     controller: str
     n_trials: int
@@ -64,12 +72,13 @@ def _optional(values: Sequence[float | None], name: str) -> np.ndarray | None:
     return _errors(present, name) if present else None
 
 
-def table1_row(controller: str, position_errors_mm: Iterable[float]) -> Table1Stats:
+def table1_row(controller: str, position_errors_mm: Iterable[float]) -> Table1Row:
     """Table I statistics of one controller's final position errors."""
     e = _errors(position_errors_mm, "position errors")
     acc = [100.0 * float(np.mean(e <= t)) for t in ACC_THRESHOLDS_MM]
-    return Table1Stats(controller, int(e.size), float(e.mean()), float(e.std()),
-                       float(e.max()), acc[0], acc[1])
+    return Table1Row(controller=controller, n_trials=int(e.size), avg_mm=float(e.mean()),
+                     std_mm=float(e.std()), max_mm=float(e.max()), acc_1_5_pct=acc[0],
+                     acc_3_5_pct=acc[1])
 
 
 def table2_row(
@@ -77,20 +86,22 @@ def table2_row(
     position_errors_mm: Iterable[float],
     orientation_errors_deg: Sequence[float | None] = (),
     times_to_stable_s: Sequence[float | None] = (),
-) -> Table2Stats:
+) -> Table2Row:
     """Table II statistics; attempts without an orientation or a stable time are left out
     of those columns only."""
     e = _errors(position_errors_mm, "position errors")
     o = _optional(orientation_errors_deg, "orientation errors")
     t = _optional(times_to_stable_s, "times to stable")
-    return Table2Stats(
-        controller, int(e.size), float(e.mean()), float(e.std()),
-        None if o is None else float(o.mean()), None if o is None else float(o.std()),
-        None if t is None else float(t.mean()),
+    return Table2Row(
+        controller=controller, n_trials=int(e.size), position_avg_mm=float(e.mean()),
+        position_std_mm=float(e.std()),
+        orientation_avg_deg=None if o is None else float(o.mean()),
+        orientation_std_deg=None if o is None else float(o.std()),
+        mean_time_s=None if t is None else float(t.mean()),
     )
 
 
-def format_table1(rows: Sequence[Table1Stats]) -> str:
+def format_table1(rows: Sequence[Table1Row]) -> str:
     """A markdown Table I, one line per controller."""
     lines = ["| method | n | AVG (mm) | STD (mm) | MAX (mm) | Acc(1.5 mm) | Acc(3.5 mm) |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
@@ -100,7 +111,7 @@ def format_table1(rows: Sequence[Table1Stats]) -> str:
     return "\n".join(lines)
 
 
-def format_table2(rows: Sequence[Table2Stats]) -> str:
+def format_table2(rows: Sequence[Table2Row]) -> str:
     """A markdown Table II, one line per controller ('-' where nothing was measured)."""
 
     def f(value: float | None) -> str:

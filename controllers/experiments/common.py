@@ -39,8 +39,8 @@ MAX_REST_S = 60.0
 
 
 @dataclass(frozen=True)
-class AttemptStart:
-    """Which attempt the samples now arriving belong to (the Attempt comes when it ends)."""
+class AttemptKey:
+    """Which attempt: of which method at which target, its index and imaging budget."""
 
     experiment: str
     method: str
@@ -48,6 +48,12 @@ class AttemptStart:
     attempt: int
     target: Target
     imaging_budget: int
+
+
+@dataclass(frozen=True)
+class AttemptStart(AttemptKey):
+    """Which attempt the samples now arriving belong to (the Attempt comes when it ends)."""
+
     steps: int
     stage_offset_mm: float | None = None
 
@@ -62,16 +68,10 @@ def sample_callback(on_sample: SampleCallback | None, start: AttemptStart
     return None if on_sample is None else partial(on_sample, start)
 
 
-@dataclass
-class Attempt:
+@dataclass(frozen=True)
+class Attempt(AttemptKey):
     """One attempt of one method at one target: its record and, if it ran, its result."""
 
-    experiment: str
-    method: str
-    target_id: int
-    attempt: int
-    target: Target
-    imaging_budget: int
     status: str                       # "ok", or "retargeted" when aimed at the nearest point
     result: TrialResult
     aimed_at: Target
@@ -129,12 +129,16 @@ def attempt(session: RigSession, controller: Controller, target: Target, steps: 
                  target_id, e.nearest)
         result = run_open_loop_trial(session, controller, aim, steps, imaging_budget,
                                      stage_offset_mm, on_sample=on_sample)
-    scored = TrialResult(target, result.final_pose, target.position_error_mm(result.final_pose),
-                         target.orientation_error_deg(result.final_pose),
-                         result.time_to_stable_s, result.samples, result.plan,
-                         result.images_used, result.replans)
     return Attempt(experiment, controller.method, target_id, index, target, imaging_budget,
-                   status, scored, aim)
+                   status, scored_against(result, target), aim)
+
+
+def scored_against(result: TrialResult, target: Target) -> TrialResult:
+    """`result` with its errors measured from `target`: the real target, not the pose aimed at."""
+    final = result.final_pose
+    return TrialResult(target, final, target.position_error_mm(final),
+                       target.orientation_error_deg(final), result.time_to_stable_s,
+                       result.samples, result.plan, result.images_used, result.replans)
 
 
 class RecordWriter:

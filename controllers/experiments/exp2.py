@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controllers.control import Controller, Target, TrialResult, run_open_loop_trial
+from controllers.control import Controller, Target, run_open_loop_trial
 from controllers.experiments.common import (
     Attempt,
     AttemptStart,
@@ -29,6 +29,7 @@ from controllers.experiments.common import (
     plot_errors,
     plot_positions,
     sample_callback,
+    scored_against,
     settle,
     write_csv,
 )
@@ -123,15 +124,10 @@ def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir
                 result = run_open_loop_trial(session, controller, aim, config.steps,
                                              config.imaging_budget, offset_mm,
                                              on_sample=sample_callback(on_sample, begun))
-                scored = TrialResult(target, result.final_pose,
-                                     target.position_error_mm(result.final_pose),
-                                     target.orientation_error_deg(result.final_pose),
-                                     result.time_to_stable_s, result.samples, result.plan,
-                                     result.images_used, result.replans)
                 item = Attempt("exp2", method, spec.id, j, target, config.imaging_budget,
-                               "retargeted" if moved else "ok", scored, aim,
-                               {"stage_offset_mm": offset_mm,
-                                "start_pressure_kpa": [float(p) for p in start]})
+                               "retargeted" if moved else "ok", scored_against(result, target),
+                               aim, {"stage_offset_mm": offset_mm,
+                                     "start_pressure_kpa": [float(p) for p in start]})
                 writer.write(item)
                 outcome.attempts.append(item)
                 if progress is not None:

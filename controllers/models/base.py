@@ -10,12 +10,16 @@ The lifted dynamics are ``z[k+1] = A z[k] + B u_tilde[k]`` with
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from hardware.errors import ConsoleError
+from hardware.errors import ConsoleError, NotFittedError
+
+if TYPE_CHECKING:
+    from hardware.dataset import Dataset
 
 
 class ModelInputError(ConsoleError, ValueError):
@@ -91,6 +95,44 @@ class BoxScaler:
     def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str) -> BoxScaler:
         return cls(center=np.asarray(arrays[f"{prefix}_center"], dtype=float),
                    half=np.asarray(arrays[f"{prefix}_half"], dtype=float))
+
+
+class FittedDims:
+    """Dims, columns and the before-fit guard of the kinds that learn them in ``fit()``.
+
+    EDMD/SSM and PCC take these from the dataset when fitted and from the manifest when
+    reloaded; ``_fitted_attr`` names the attribute whose presence means the model is fitted.
+    """
+
+    _fitted_attr: ClassVar[str]
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, self._fitted_attr):
+            raise NotFittedError(f"{type(self).__name__} is used before fit()")
+
+    def _set_dims(self, n_state: int, n_input: int, state_columns: Sequence[str],
+                  input_columns: Sequence[str]) -> None:
+        self.n_state_, self.n_input_ = int(n_state), int(n_input)
+        self.state_columns_ = tuple(state_columns)
+        self.input_columns_ = tuple(input_columns)
+
+    def _dims_from_dataset(self, dataset: Dataset) -> None:
+        self._set_dims(dataset.n_state, dataset.n_input, dataset.state_columns,
+                       dataset.input_columns)
+
+    def _dims_from_manifest(self, manifest: dict[str, Any]) -> None:
+        self._set_dims(manifest["dims"]["n_state"], manifest["dims"]["n_input"],
+                       manifest["state_columns"], manifest["input_columns"])
+
+    @property
+    def n_state(self) -> int:
+        self._check_fitted()
+        return self.n_state_
+
+    @property
+    def n_input(self) -> int:
+        self._check_fitted()
+        return self.n_input_
 
 
 class LiftedLinearModel(ABC):

@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from controllers.models.base import (
+    FittedDims,
     LiftedLinearModel,
     ModelInputError,
     as_features,
@@ -22,7 +23,7 @@ from controllers.models.base import (
     provenance_of,
 )
 from hardware.dataset import Dataset
-from hardware.errors import ConfigError, DatasetError, NotFittedError
+from hardware.errors import ConfigError, DatasetError
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +61,7 @@ def fit_lifted_dynamics(
     return K[:N].T.copy(), K[N:].T.copy()
 
 
-class EDMDModel(LiftedLinearModel):
+class EDMDModel(FittedDims, LiftedLinearModel):
     """A lifted linear model with a fixed (not learned) lifting and a linear readout C.
 
     Subclasses say how a state history lifts (``_lift_history``) and what C is. Fitted
@@ -68,6 +69,7 @@ class EDMDModel(LiftedLinearModel):
     """
 
     input_is_linear: ClassVar[bool] = True
+    _fitted_attr: ClassVar[str] = "A_"
 
     def __init__(self, *, delays: int = 0, ridge: float = 0.0) -> None:
         if delays < 0 or ridge < 0:
@@ -109,9 +111,7 @@ class EDMDModel(LiftedLinearModel):
     def fit(self, dataset: Dataset) -> EDMDModel:
         """Least-squares fit on every within-trial snapshot pair; returns self."""
         H, U, H_next = delay_pairs(dataset, self.delays)
-        self.n_state_, self.n_input_ = dataset.n_state, dataset.n_input
-        self.state_columns_ = tuple(dataset.state_columns)
-        self.input_columns_ = tuple(dataset.input_columns)
+        self._dims_from_dataset(dataset)
         self._fit_lifting(dataset.states)
         Z, Z_next = self._lift_history(H), self._lift_history(H_next)
         # Scale the inputs for conditioning only; B is mapped back to kPa exactly.
@@ -130,21 +130,7 @@ class EDMDModel(LiftedLinearModel):
                  self.kind, len(Z), Z.shape[1], radius)
         return self
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "A_"):
-            raise NotFittedError(f"{type(self).__name__} is used before fit()")
-
     # ------------------------------------------------------------------ interface
-    @property
-    def n_state(self) -> int:
-        self._check_fitted()
-        return self.n_state_
-
-    @property
-    def n_input(self) -> int:
-        self._check_fitted()
-        return self.n_input_
-
     @property
     def n_lift(self) -> int:
         self._check_fitted()
@@ -210,10 +196,7 @@ class EDMDModel(LiftedLinearModel):
         """Rebuild from :meth:`to_arrays` and the manifest; the artifact checks shapes."""
         lifting = manifest["lifting"]
         model = cls(**cls.init_kwargs(lifting))
-        model.n_state_ = int(manifest["dims"]["n_state"])
-        model.n_input_ = int(manifest["dims"]["n_input"])
-        model.state_columns_ = tuple(manifest["state_columns"])
-        model.input_columns_ = tuple(manifest["input_columns"])
+        model._dims_from_manifest(manifest)
         model._restore_lifting(arrays)
         model.A_, model.B_, model.C_ = arrays["A"], arrays["B"], arrays["C"]
         model.u_low_, model.u_high_ = arrays["u_low"], arrays["u_high"]

@@ -23,9 +23,15 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy.optimize import least_squares
 
-from controllers.models.base import ModelInputError, as_features, model_manifest, provenance_of
+from controllers.models.base import (
+    FittedDims,
+    ModelInputError,
+    as_features,
+    model_manifest,
+    provenance_of,
+)
 from hardware.dataset import Dataset
-from hardware.errors import ConfigError, DatasetError, NotFittedError
+from hardware.errors import ConfigError, DatasetError
 
 log = logging.getLogger(__name__)
 
@@ -102,11 +108,12 @@ def joint_jacobian(theta: np.ndarray, length: np.ndarray,
     return d_theta, d_length, d_straight
 
 
-class PCCModel:
+class PCCModel(FittedDims):
     """Dual- (or m-) segment PCC model with polynomial pressure maps; see the module doc."""
 
     kind: ClassVar[str] = "pcc"
     input_is_linear: ClassVar[bool] = False
+    _fitted_attr: ClassVar[str] = "params_"
 
     def __init__(self, *, arc_length_mm: float = 30.0, straight_mm: float = 10.0) -> None:
         if arc_length_mm <= 0 or straight_mm < 0:
@@ -144,9 +151,7 @@ class PCCModel:
         unknown = [c for c in dataset.state_columns if c not in POSE_COLUMNS]
         if unknown:
             raise DatasetError(f"the PCC model predicts {POSE_COLUMNS} only, not {unknown}")
-        self.n_input_, self.n_state_ = dataset.n_input, dataset.n_state
-        self.state_columns_ = tuple(dataset.state_columns)
-        self.input_columns_ = tuple(dataset.input_columns)
+        self._dims_from_dataset(dataset)
         self._state_index = [POSE_COLUMNS.index(c) for c in self.state_columns_]
         has_stage = STAGE_COLUMN in dataset.columns
         q, x_next, stage = [], [], []
@@ -205,21 +210,7 @@ class PCCModel:
                  np.sqrt(2 * best.cost / best.fun.size))
         return self
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "params_"):
-            raise NotFittedError("PCCModel is used before fit()")
-
     # ------------------------------------------------------------------ interface
-    @property
-    def n_state(self) -> int:
-        self._check_fitted()
-        return self.n_state_
-
-    @property
-    def n_input(self) -> int:
-        self._check_fitted()
-        return self.n_input_
-
     @property
     def input_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The pressure box of the training data, (low, high) each (m,)."""
@@ -292,10 +283,7 @@ class PCCModel:
         lifting = manifest["lifting"]
         model = cls(arc_length_mm=float(lifting["arc_length_mm"]),
                     straight_mm=float(lifting["straight_mm"]))
-        model.n_state_ = int(manifest["dims"]["n_state"])
-        model.n_input_ = int(manifest["dims"]["n_input"])
-        model.state_columns_ = tuple(manifest["state_columns"])
-        model.input_columns_ = tuple(manifest["input_columns"])
+        model._dims_from_manifest(manifest)
         model._state_index = [POSE_COLUMNS.index(c) for c in model.state_columns_]
         params = np.asarray(arrays["params"], dtype=float)
         if params.shape != (7 * model.n_input_ + 1,):

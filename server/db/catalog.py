@@ -8,24 +8,19 @@ from sqlalchemy import select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from server.db.rows import insert_row, row_by_id
 from server.db.tables import DatasetRow, ModelRow
-from server.errors import ConflictError, NotFoundError
+from server.errors import ConflictError
 
 
 def add_dataset(session: Session, **fields: Any) -> DatasetRow:
     if session.scalar(select(DatasetRow.id).where(DatasetRow.name == fields["name"])):
         raise ConflictError(f"a dataset named {fields['name']!r} exists already")
-    row = DatasetRow(**fields)
-    session.add(row)
-    session.flush()
-    return row
+    return insert_row(session, DatasetRow(**fields))
 
 
 def get_dataset(session: Session, dataset_id: int) -> DatasetRow:
-    row = session.get(DatasetRow, dataset_id)
-    if row is None:
-        raise NotFoundError(f"no dataset with id {dataset_id}")
-    return row
+    return row_by_id(session, DatasetRow, dataset_id, "dataset")
 
 
 def list_datasets(session: Session) -> list[DatasetRow]:
@@ -39,13 +34,10 @@ def dataset_name_taken(session: Session, name: str) -> bool:
 def add_model(session: Session, **fields: Any) -> ModelRow:
     if model_name_taken(session, fields["name"]):
         raise ConflictError(f"a model named {fields['name']!r} exists already")
-    row = ModelRow(**fields)
-    session.add(row)
     try:
-        session.flush()
+        return insert_row(session, ModelRow(**fields))
     except IntegrityError as e:
         raise ConflictError(f"model {fields['name']!r} clashes with a stored one: {e.orig}") from e
-    return row
 
 
 def model_name_taken(session: Session, name: str) -> bool:
@@ -53,10 +45,7 @@ def model_name_taken(session: Session, name: str) -> bool:
 
 
 def get_model(session: Session, model_id: int) -> ModelRow:
-    row = session.get(ModelRow, model_id)
-    if row is None:
-        raise NotFoundError(f"no model with id {model_id}")
-    return row
+    return row_by_id(session, ModelRow, model_id, "model")
 
 
 def list_models(session: Session, kind: str | None = None) -> list[ModelRow]:

@@ -7,26 +7,21 @@ from typing import Any
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
+from server.db.rows import assign_fields, insert_row, row_by_id
 from server.db.tables import JobRow, TrialRow, utc_now
-from server.errors import NotFoundError
 
 UNFINISHED = ("queued", "running")
 FINISHED = ("succeeded", "failed", "cancelled")
 
 
 def create_job(session: Session, kind: str, params: dict[str, Any], operator: str) -> JobRow:
-    row = JobRow(kind=kind, state="queued", progress=0.0, message="queued", params=params,
-                 result=None, error=None, operator=operator)
-    session.add(row)
-    session.flush()
-    return row
+    return insert_row(session, JobRow(kind=kind, state="queued", progress=0.0, message="queued",
+                                      params=params, result=None, error=None,
+                                      operator=operator))
 
 
 def get_job(session: Session, job_id: int) -> JobRow:
-    row = session.get(JobRow, job_id)
-    if row is None:
-        raise NotFoundError(f"no job with id {job_id}")
-    return row
+    return row_by_id(session, JobRow, job_id, "job")
 
 
 def list_jobs(
@@ -47,11 +42,7 @@ def unfinished_jobs(session: Session) -> list[JobRow]:
 
 
 def update_job(session: Session, job_id: int, **fields: Any) -> JobRow:
-    row = get_job(session, job_id)
-    for name, value in fields.items():
-        setattr(row, name, value)
-    session.flush()
-    return row
+    return assign_fields(session, get_job(session, job_id), fields)
 
 
 def mark_running(session: Session, job_id: int) -> JobRow:

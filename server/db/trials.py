@@ -9,6 +9,7 @@ from typing import Any
 from sqlalchemy import ColumnElement, Select, func, select
 from sqlalchemy.orm import Session, selectinload
 
+from server.db.rows import assign_fields, insert_row
 from server.db.tables import TrialRow, TrialSampleRow
 from server.errors import NotFoundError, QueryError
 
@@ -66,25 +67,15 @@ class TrialSort:
 
 
 def create_trial(session: Session, **fields: Any) -> TrialRow:
-    row = TrialRow(status="running", **fields)
-    session.add(row)
-    session.flush()
-    return row
+    return insert_row(session, TrialRow(status="running", **fields))
 
 
 def add_sample(session: Session, trial_id: int, seq: int, **fields: Any) -> TrialSampleRow:
-    row = TrialSampleRow(trial_id=trial_id, seq=seq, **fields)
-    session.add(row)
-    session.flush()
-    return row
+    return insert_row(session, TrialSampleRow(trial_id=trial_id, seq=seq, **fields))
 
 
 def finish_trial(session: Session, trial_id: int, **fields: Any) -> TrialRow:
-    row = get_trial(session, trial_id)
-    for name, value in fields.items():
-        setattr(row, name, value)
-    session.flush()
-    return row
+    return assign_fields(session, get_trial(session, trial_id), fields)
 
 
 def get_trial(session: Session, trial_id: int, with_samples: bool = False) -> TrialRow:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import asdict
 
 from fastapi import APIRouter
 
@@ -30,14 +29,14 @@ def _by_controller(console: ConsoleDep, experiment: str | None) -> dict[str, lis
 def table1(console: ConsoleDep, experiment: str | None = "exp1") -> list[Table1Row]:
     """Position errors per controller (AVG, STD, MAX, Acc 1.5 / 3.5 mm) of the succeeded
     trials of `experiment` (omit it with ?experiment= for every trial)."""
-    return [Table1Row(**asdict(table1_row(c, [r.position_error_mm for r in rows])))
+    return [table1_row(c, [r.position_error_mm for r in rows])
             for c, rows in _by_controller(console, experiment or None).items()]
 
 
 @router.get("/table2", response_model=list[Table2Row])
 def table2(console: ConsoleDep, experiment: str | None = "exp2") -> list[Table2Row]:
     """Position and orientation AVG/STD and mean time to stable per controller."""
-    return [Table2Row(**asdict(table2_row(
-        c, [r.position_error_mm for r in rows], [r.orientation_error_deg for r in rows],
-        [r.time_to_stable_s for r in rows]))) for c, rows in
-        _by_controller(console, experiment or None).items()]
+    return [table2_row(c, [r.position_error_mm for r in rows],
+                       [r.orientation_error_deg for r in rows],
+                       [r.time_to_stable_s for r in rows])
+            for c, rows in _by_controller(console, experiment or None).items()]

@@ -1,4 +1,4 @@
-"""Health, e-stop, live-stream and summary-table schemas."""
+"""Health, e-stop and experiment schemas (Table I/II rows live in controllers.metrics_tables)."""
 
 from __future__ import annotations
 
@@ -37,27 +37,3 @@ class ExperimentCreate(StrictModel):
     experiment: str = Field(..., pattern=r"^exp[12]$")
     controllers: list[ControllerName] | None = Field(None, description="default: all")
     seed: int = Field(0, ge=0)
-
-
-class Table1Row(BaseModel):
-    """Exp 1 statistics of the Euclidean position errors of one controller (Table I)."""
-
-    controller: str
-    n_trials: int
-    avg_mm: float
-    std_mm: float
-    max_mm: float
-    acc_1_5_pct: float = Field(..., description="share of errors <= 1.5 mm, percent")
-    acc_3_5_pct: float = Field(..., description="share of errors <= 3.5 mm, percent")
-
-
-class Table2Row(BaseModel):
-    """Exp 2 position / orientation errors and mean time of one controller (Table II)."""
-
-    controller: str
-    n_trials: int
-    position_avg_mm: float
-    position_std_mm: float
-    orientation_avg_deg: float | None
-    orientation_std_deg: float | None
-    mean_time_s: float | None
