@@ -75,6 +75,10 @@ def run(args: argparse.Namespace) -> int:
 
     app = create_app(settings, bootstrap_progress=progress, on_ready=ready)
     # Open live streams would hold a graceful shutdown forever; give them 5 s.
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info",
-                timeout_graceful_shutdown=5)
+    try:
+        uvicorn.run(app, host=settings.host, port=settings.port, log_level="info",
+                    timeout_graceful_shutdown=5)
+    except KeyboardInterrupt:  # uvicorn re-raises Ctrl-C once it has shut down gracefully
+        pass
+    print("catheter console stopped", flush=True)
     return 0
