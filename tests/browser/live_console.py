@@ -1,7 +1,8 @@
-"""The real console app served over HTTP (uvicorn) with its 3D scene, on the server tests'
-fake rig and toolkit (tests/server/server_fakes.py), for chromium to drive.
+"""The real console app served over HTTP (uvicorn) with its 3D scene, for chromium to drive.
 
-The browser test and take_screenshots.py share it.
+The browser test runs it on the server tests' fake rig and toolkit
+(tests/server/server_fakes.py); take_screenshots.py runs it on the simulated bench with the
+real models (``simulated_bench=True``: a small first-start bootstrap collects and trains).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from server_fakes import FakeSession, FakeToolkit, make_settings
 from server.app import create_app
 
 WAIT_S = 30.0
+BOOTSTRAP_WAIT_S = 600.0
 
 
 @dataclass
@@ -61,14 +63,21 @@ class LiveConsole:
 
 
 @contextmanager
-def live_console(tmp_path: Path, **overrides: Any) -> Iterator[LiveConsole]:
-    settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
-    session = FakeSession()
-    app = create_app(settings, open_rig=lambda _config: session, toolkit=FakeToolkit().toolkit())
+def live_console(tmp_path: Path, simulated_bench: bool = False,
+                 **overrides: Any) -> Iterator[LiveConsole]:
+    if simulated_bench:
+        settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, bootstrap="small",
+                                 trial_steps=40, **overrides)
+        app = create_app(settings)
+    else:
+        settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
+        session = FakeSession()
+        app = create_app(settings, open_rig=lambda _config: session,
+                         toolkit=FakeToolkit().toolkit())
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
     thread = threading.Thread(target=server.run, name="live-console", daemon=True)
     thread.start()
-    deadline = time.monotonic() + WAIT_S
+    deadline = time.monotonic() + (BOOTSTRAP_WAIT_S if simulated_bench else WAIT_S)
     while not server.started:
         if time.monotonic() > deadline or not thread.is_alive():
             raise RuntimeError("the console app did not start")

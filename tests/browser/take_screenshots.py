@@ -1,8 +1,9 @@
 """Take the README's screenshots (docs/screenshots/*.png) with Debian's headless chromium.
 
 Run from the repository root: ``.venv/bin/python tests/browser/take_screenshots.py``. It
-serves the real app on the server tests' fake rig, runs a few trials from the 3D console's
-backend, and photographs the console, the trial history and one trial.
+serves the real app on the simulated bench (a small first-start bootstrap collects a dataset
+and trains the default models), runs a few trials through the API, and photographs the
+console, the trial history and one trial.
 """
 
 from __future__ import annotations
@@ -31,14 +32,12 @@ def main() -> None:
     if chromium is None:
         raise SystemExit("Debian's chromium is not installed (apt-get install chromium)")
     OUT.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp, live_console(Path(tmp)) as console:
-        model_id = console.prepare_model("nink")
-        polygon = console.state.registry.default_workspace().polygon_mm[:-1]
-        centre = polygon.mean(axis=0)
-        for k, y_mm in enumerate((-8.0, 0.0, 6.0)):
+    with tempfile.TemporaryDirectory() as tmp, \
+            live_console(Path(tmp), simulated_bench=True) as console:
+        for k, (x_mm, y_mm) in enumerate(((82.0, -8.0), (81.0, 12.0), (79.0, 25.0))):
             console.run_job("/api/v1/jobs", {
-                "target": {"x_mm": float(centre[0]), "y_mm": float(centre[1] + y_mm)},
-                "controller": "nnkm", "model_id": model_id, "imaging_budget": k,
+                "target": {"x_mm": x_mm, "y_mm": y_mm}, "controller": "nnkm",
+                "imaging_budget": k,
             })
         # A click ray from straight above phantom target T3: the panel snaps to its pose.
         phantom = load_phantom()
