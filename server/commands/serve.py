@@ -8,6 +8,7 @@ and trains the default models, with progress bars, before it serves.
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -75,10 +76,9 @@ def run(args: argparse.Namespace) -> int:
 
     app = create_app(settings, bootstrap_progress=progress, on_ready=ready)
     # Open live streams would hold a graceful shutdown forever; give them 5 s.
-    try:
+    # uvicorn re-raises Ctrl-C once it has shut down gracefully: that is the normal exit.
+    with contextlib.suppress(KeyboardInterrupt):
         uvicorn.run(app, host=settings.host, port=settings.port, log_level="info",
                     timeout_graceful_shutdown=5)
-    except KeyboardInterrupt:  # uvicorn re-raises Ctrl-C once it has shut down gracefully
-        pass
     print("catheter console stopped", flush=True)
     return 0

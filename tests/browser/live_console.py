@@ -2,7 +2,8 @@
 
 The browser test runs it on the server tests' fake rig and toolkit
 (tests/server/server_fakes.py); take_screenshots.py runs it on the simulated bench with the
-real models (``simulated_bench=True``: a small first-start bootstrap collects and trains).
+real models (``simulated_bench=True``: the default first-start bootstrap collects the
+paper's dataset and trains the default models, about 1.5 min).
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ class LiveConsole:
 def live_console(tmp_path: Path, simulated_bench: bool = False,
                  **overrides: Any) -> Iterator[LiveConsole]:
     if simulated_bench:
-        settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, bootstrap="small",
+        settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, bootstrap="paper",
                                  trial_steps=40, **overrides)
         app = create_app(settings)
     else:
