@@ -246,6 +246,7 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
 
     registry = ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model)
     bootstrap(settings, session, registry, toolkit, progress)
+    registry.preload_active()
 
     bus = EventBus()
     worker = Worker(db, session, registry, bus, toolkit, control_steps=settings.trial_steps,

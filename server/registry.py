@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from hardware.dataset import Dataset
-from hardware.errors import ConfigError, UnreachableTargetError
+from hardware.errors import ConfigError, ConsoleError, UnreachableTargetError
 from hardware.version import software_version
 from server.db import catalog
 from server.db.engine import Database
@@ -277,6 +277,16 @@ class ModelRegistry:
                 f"{controller}; train one (position_only for x_mm, y_mm)")
         active = [m for m in fitting if m.is_active]
         return (active or fitting)[-1]
+
+    def preload_active(self) -> None:
+        """Load the active models now, so the first trial after start-up does not pay for
+        reading weights and importing torch (about 2 s, measured on the first click)."""
+        for row in self.list_models():
+            if row.is_active:
+                try:
+                    self.load(row)
+                except ConsoleError as e:  # a broken artifact fails its own trials, clearly
+                    log.warning("could not preload model %s (%s): %s", row.id, row.name, e)
 
     def load(self, row: ModelRow) -> Any:
         """The model object of `row`, loaded once and cached."""

@@ -3,6 +3,7 @@ the experiments need), then cache them."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 from fastapi.testclient import TestClient
@@ -99,3 +100,22 @@ def test_bootstrap_off_and_progress_reports(tmp_path):
     assert {s for s, _, _ in steps} == {"collect", *(f"train {k}" for k in KINDS),
                                         *(f"train {k}-xy" for k in KINDS)}
     assert ("train pcc", 100, 100) in steps and ("train nink-xy", 100, 100) in steps
+
+
+def test_a_restart_preloads_the_active_models(tmp_path, monkeypatch):
+    fakes = FakeToolkit()
+    with running_console(tmp_path, fakes=fakes, bootstrap="small"):
+        pass
+    loaded: list[str] = []
+    real_load = FakeToolkit.load_model
+
+    def recording_load(folder):
+        loaded.append(Path(folder).name)
+        return real_load(folder)
+
+    monkeypatch.setattr(FakeToolkit, "load_model", staticmethod(recording_load))
+    with running_console(tmp_path, fakes=fakes, bootstrap="small") as console:
+        active = sorted(m["name"] for m in console.client.get(f"{API}/models").json()
+                        if m["is_active"])
+        assert len(active) == 5
+        assert sorted(loaded) == active  # the folders are named after the models
