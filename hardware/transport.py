@@ -151,9 +151,8 @@ class SerialTransport(Transport):
         try:
             while (left_s := deadline - time.monotonic()) > 0.0:
                 slice_s = min(self._poll_s, left_s)
-                if port.timeout != slice_s and (slice_s < self._poll_s or port.timeout is None
-                                                or port.timeout < self._poll_s):
-                    port.timeout = slice_s  # reconfigures the port: only near a deadline
+                if port.timeout != slice_s:  # reconfigures the port: only near a deadline
+                    port.timeout = slice_s
                 chunk = port.read(port.in_waiting or 1)
                 if chunk:
                     return chunk

@@ -25,7 +25,7 @@ log = logging.getLogger(__name__)
 
 FORMAT = "catheter-camera-calibration/1"
 # cv2.undistortPoints runs a fixed 5 iterations unless EPS is set; iterate to convergence.
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-4)
 
 
@@ -111,7 +111,7 @@ class CameraCalibration:
         pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
         out = cv2.undistortPoints(
             pts, self.camera_matrix, self.dist_coeffs, P=self.camera_matrix,
-            criteria=_UNDISTORT_CRITERIA,
+            criteria=UNDISTORT_CRITERIA,
         )
         return out.reshape(-1, 2)
 

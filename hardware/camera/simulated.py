@@ -22,7 +22,12 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from hardware.camera.calibration import BoardSpec, CameraCalibration, calibrate_from_board
+from hardware.camera.calibration import (
+    UNDISTORT_CRITERIA,
+    BoardSpec,
+    CameraCalibration,
+    calibrate_from_board,
+)
 from hardware.errors import ConsoleError, DeviceConnectionError
 from hardware.pose import Pose
 
@@ -156,8 +161,8 @@ class SimulatedCamera:
         w, h = self._size
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         grid = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
-        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
-        ideal = cv2.undistortPoints(grid, self._K, self._dist, P=self._K, criteria=criteria)
+        ideal = cv2.undistortPoints(grid, self._K, self._dist, P=self._K,
+                                    criteria=UNDISTORT_CRITERIA)
         ideal = ideal.reshape(h, w, 2)
         lo = np.floor(ideal.min(axis=(0, 1)))
         hi = np.ceil(ideal.max(axis=(0, 1)))
