@@ -19,6 +19,7 @@ from fastapi.testclient import TestClient
 
 from hardware.dataset import Dataset
 from server.app import create_app
+from server.registry import CONTROLLER_MODEL_KIND
 from server.settings import Settings
 
 API = "/api/v1"
@@ -26,7 +27,7 @@ TRIALS = 5
 HEALTH_READS = 200
 
 
-CONTROLLERS = (("ssm", "ssm"), ("nink", "nnkm"), ("pcc", "pcc"))
+CONTROLLERS = ("ssm", "nnkm", "pcc")
 
 
 def _finished(client: TestClient, job_id: int) -> dict:
@@ -54,9 +55,10 @@ def main() -> None:
             xy = Dataset.load(folder).states[:, :2]
             rng = np.random.default_rng(np.random.SeedSequence(0))
             targets = xy[rng.choice(len(xy), TRIALS, replace=False)]
-            for kind, controller in CONTROLLERS:
+            for controller in CONTROLLERS:
                 r = client.post(f"{API}/models/train",
-                                json={"dataset_id": dataset_id, "kind": kind, "activate": True})
+                                json={"dataset_id": dataset_id,
+                                      "kind": CONTROLLER_MODEL_KIND[controller], "activate": True})
                 _wait(client, r.json()["id"])
                 latencies, walls, refused = [], [], 0
                 for x_mm, y_mm in targets:

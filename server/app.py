@@ -257,8 +257,10 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     if settings.scene_enabled:
         from server.scene import SceneConfig, start_scene
 
-        state.scene = start_scene(state, SceneConfig(host=settings.viser_host,
-                                                     port=settings.viser_port))
+        limits = session.limits
+        state.scene = start_scene(state, SceneConfig(
+            host=settings.viser_host, port=settings.viser_port,
+            stage_limits_mm=(limits.stage_min_mm, limits.stage_max_mm)))
         stack.callback(state.scene.stop)
 
     worker.start()

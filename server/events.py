@@ -33,7 +33,7 @@ class Event:
 
 
 class Subscription:
-    """A subscriber's queue; `drain()` never blocks, `get(timeout_s)` waits for one event."""
+    """A subscriber's bounded queue; `drain()` never blocks."""
 
     def __init__(self, maxsize: int) -> None:
         self._queue: queue.Queue[Event] = queue.Queue(maxsize)
@@ -50,12 +50,6 @@ class Subscription:
                     self.dropped += 1
                 except queue.Empty:
                     pass
-
-    def get(self, timeout_s: float) -> Event | None:
-        try:
-            return self._queue.get(timeout=timeout_s)
-        except queue.Empty:
-            return None
 
     def drain(self) -> list[Event]:
         events = []

@@ -316,11 +316,9 @@ class ModelRegistry:
 
     def default_workspace(self) -> Workspace | None:
         """The workspace the scene draws: of the active models' dataset, else the newest."""
-        active = [m for m in self.list_models() if m.is_active and m.dataset_id is not None]
-        if active:
-            return self.workspace(active[0].dataset_id)
-        datasets = self.list_datasets()
-        return self.workspace(datasets[-1].id) if datasets else None
+        with self.db.session() as s:
+            dataset_id = catalog.workspace_dataset_id(s)
+        return self.workspace(dataset_id)
 
     def check_reachable(self, row: ModelRow, x_mm: float, y_mm: float,
                         stage_mm: float) -> None:

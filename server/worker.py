@@ -416,8 +416,7 @@ class Worker:
 # --------------------------------------------------------------------------- job functions
 def _pose_fields(prefix: str, pose: Pose | None) -> dict[str, float | None]:
     values = (None, None, None) if pose is None else (pose.x_mm, pose.y_mm, pose.theta_deg)
-    return {f"{prefix}_{n}": v for n, v in zip(("x_mm", "y_mm", "theta_deg"), values,
-                                                strict=True)}
+    return {f"{prefix}_{n}": v for n, v in zip(STATE_NAMES, values, strict=True)}
 
 
 def _floats(values: Any) -> list[float] | None:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import viser
 
 from controllers.phantom import Phantom, load_phantom
+from hardware.limits import SafetyLimits
 from server.scene.backend import SceneBackend, TargetPose
 from server.scene.layers import SceneLayers, frame_camera
 from server.scene.panel import ControlPanel
@@ -44,8 +45,9 @@ class SceneConfig:
     port: int = 8080
     refresh_interval_s: float = 0.1
     choices_interval_s: float = 2.0
-    # SafetyLimits' stage_min_mm / stage_max_mm: bound the suggested stage offset.
-    stage_limits_mm: tuple[float, float] = (-5.0, 40.0)
+    # The rig's stage_min_mm / stage_max_mm: bound the suggested stage offset.
+    stage_limits_mm: tuple[float, float] = (SafetyLimits().stage_min_mm,
+                                            SafetyLimits().stage_max_mm)
     geometry: CatheterGeometry = field(default_factory=CatheterGeometry)
 
 

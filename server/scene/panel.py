@@ -16,6 +16,8 @@ import numpy as np
 import viser
 
 from hardware.errors import ConsoleError
+from hardware.pose import angle_difference_deg
+from server.registry import CONTROLLER_MODEL_KIND
 from server.scene.backend import (
     ModelChoice,
     SceneBackend,
@@ -27,14 +29,6 @@ from server.scene.picking import Pick, Picker, stage_offset_for
 
 log = logging.getLogger(__name__)
 
-# Which model kind each controller runs on (build_controller's methods, paper Tables I/II).
-CONTROLLER_MODEL_KIND = {
-    "nnkm": "nink",
-    "lnkm": "link",
-    "mbkm": "mbkm",
-    "ssm": "ssm",
-    "pcc": "pcc",
-}
 NO_MODEL = "(no model)"
 NO_CONTROLLER = "(no controller)"
 
@@ -71,7 +65,7 @@ def status_markdown(state: SceneState, target: TargetPose | None) -> str:
         err = math.hypot(p.x_mm - target.x_mm, p.y_mm - target.y_mm)
         text = f"Error to target: {err:.1f} mm"
         if target.theta_deg is not None:
-            dtheta = (p.theta_deg - target.theta_deg + 180.0) % 360.0 - 180.0
+            dtheta = angle_difference_deg(p.theta_deg, target.theta_deg)
             text += f", {abs(dtheta):.1f} deg"
         lines.append(text)
     job = state.active_job
