@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from controllers.models.base import LiftedLinearModel
+from controllers.models.linear import fit_lifted_dynamics
 from controllers.mpc import LiftedMPC, MPCSettings
 from hardware.limits import SafetyLimits
 
@@ -59,8 +60,7 @@ class RandomLiftedModel(LiftedLinearModel):
         for k, u in enumerate(U):
             X[k + 1] = bench_plant_mm(X[k], u)
         Z = self.lift(X)
-        G, *_ = np.linalg.lstsq(np.hstack([Z[:-1], U]), Z[1:], rcond=None)
-        self._A, self._B = G[:N_LIFT].T.copy(), G[N_LIFT:].T.copy()
+        self._A, self._B = fit_lifted_dynamics(Z[:-1], U, Z[1:])
 
     n_state = property(lambda self: 2)
     n_input = property(lambda self: N_INPUT)

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 from fastapi.testclient import TestClient
 
+from controllers.control import METHOD_KINDS
 from hardware.dataset import Dataset
 from server.app import create_app
-from server.registry import CONTROLLER_MODEL_KIND
 from server.settings import Settings
 
 API = "/api/v1"
@@ -58,7 +58,7 @@ def main() -> None:
             for controller in CONTROLLERS:
                 r = client.post(f"{API}/models/train",
                                 json={"dataset_id": dataset_id,
-                                      "kind": CONTROLLER_MODEL_KIND[controller], "activate": True})
+                                      "kind": METHOD_KINDS[controller], "activate": True})
                 _wait(client, r.json()["id"])
                 latencies, walls, refused = [], [], 0
                 for x_mm, y_mm in targets:

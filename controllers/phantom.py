@@ -27,7 +27,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from hardware.errors import ConfigError
-from hardware.pose import Pose
 
 log = logging.getLogger(__name__)
 
@@ -84,9 +83,6 @@ class PhantomTarget:
     x_mm: float
     y_mm: float
     theta_deg: float
-
-    def as_pose(self) -> Pose:
-        return Pose(self.x_mm, self.y_mm, self.theta_deg)
 
 
 class Phantom(_Spec):

@@ -21,6 +21,7 @@ from fastapi.responses import RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 
+from controllers.control import METHOD_KINDS
 from hardware.errors import ConfigError
 from hardware.pose import Pose
 from hardware.session import RigConfig, RigSession, open_session
@@ -40,7 +41,7 @@ from server.db import trials as trial_store
 from server.db.engine import Database
 from server.errors import ConflictError, UnavailableError
 from server.events import EventBus
-from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry
+from server.registry import ModelRegistry
 from server.scene.backend import (
     ActiveJob,
     ModelChoice,
@@ -118,7 +119,7 @@ class ConsoleState:
             raise UnavailableError(
                 f"this build has no {request.experiment} runner in controllers.experiments; "
                 "run single trials instead")
-        for controller in request.controllers or CONTROLLER_MODEL_KIND:
+        for controller in request.controllers or METHOD_KINDS:
             self.registry.resolve_for_states(controller, spec.state_columns)
         return self.worker.submit("experiment", request.model_dump(mode="json"), operator)
 
@@ -170,7 +171,7 @@ class ConsoleState:
         self.worker.reset_estop()
 
     def list_controllers(self) -> list[str]:
-        return list(CONTROLLER_MODEL_KIND)
+        return list(METHOD_KINDS)
 
     def list_models(self) -> list[ModelChoice]:
         return [ModelChoice(model_id=m.id, kind=m.kind, name=m.name, active=m.is_active)

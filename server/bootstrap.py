@@ -20,11 +20,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from controllers.control import METHOD_KINDS
 from hardware.dataset import MANIFEST_NAME, Dataset
 from hardware.errors import ConfigError, DatasetError
 from hardware.session import RigSession
 from server.db.tables import DatasetRow
-from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry, to_json
+from server.registry import ModelRegistry, to_json
 from server.settings import Settings
 from server.worker import training_fraction
 
@@ -35,7 +36,7 @@ BootstrapProgress = Callable[[str, int, int], None]
 experiment needs, "train <kind>-<states>" (e.g. "train nink-xy")."""
 
 DEFAULT_DATASET = "default"
-DEFAULT_KINDS = tuple(dict.fromkeys(CONTROLLER_MODEL_KIND.values()))
+DEFAULT_KINDS = tuple(dict.fromkeys(METHOD_KINDS.values()))
 PROTOCOL_SIZES = {"paper": (500, 500, 500, 500, 586), "small": (150, 150, 150, 150)}
 TRAINING_PRESET = "fast"
 BOOTSTRAP_SEED = 0

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from controllers.control import METHOD_KINDS
 from hardware.dataset import Dataset
 from hardware.errors import ConfigError, ConsoleError, UnreachableTargetError
 from hardware.version import software_version
@@ -33,9 +34,6 @@ from server.errors import ConflictError, NotFoundError
 
 log = logging.getLogger(__name__)
 
-CONTROLLER_MODEL_KIND: dict[str, str] = {
-    "nnkm": "nink", "lnkm": "link", "mbkm": "mbkm", "ssm": "ssm", "pcc": "pcc",
-}
 CONTROLLER_DESCRIPTIONS: dict[str, str] = {
     "nnkm": "neural Koopman (NINK) model with lifted-space MPC",
     "lnkm": "linear-input neural Koopman (LINK) model with lifted-space MPC",
@@ -243,10 +241,10 @@ class ModelRegistry:
 
     @staticmethod
     def resolve_kind(controller: str) -> str:
-        kind = CONTROLLER_MODEL_KIND.get(controller)
+        kind = METHOD_KINDS.get(controller)
         if kind is None:
             raise ConfigError(f"unknown controller {controller!r}; "
-                              f"known: {', '.join(CONTROLLER_MODEL_KIND)}")
+                              f"known: {', '.join(METHOD_KINDS)}")
         return kind
 
     def resolve(self, controller: str, model_id: int | None) -> ModelRow:

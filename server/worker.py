@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.control import METHOD_KINDS
 from hardware.errors import ConfigError, ConsoleError, EStopLatchedError, RigBusyError
 from hardware.pose import STATE_NAMES, Pose
 from hardware.session import RigSession
@@ -36,7 +37,7 @@ from server.db.tables import ModelRow, utc_now
 from server.errors import ConflictError, JobCancelledError, UnavailableError
 from server.events import EventBus
 from server.guard import GuardedRig, SnapshotHolder
-from server.registry import CONTROLLER_MODEL_KIND, ModelRegistry, to_json
+from server.registry import ModelRegistry, to_json
 
 log = logging.getLogger(__name__)
 
@@ -607,7 +608,7 @@ def run_experiment_job(ctx: JobContext) -> dict[str, Any]:
     spec = ctx.toolkit.experiments.get(name)
     if spec is None:
         raise UnavailableError(f"this build has no {name} runner in controllers.experiments")
-    methods = p.get("controllers") or list(CONTROLLER_MODEL_KIND)
+    methods = p.get("controllers") or list(METHOD_KINDS)
     rows = {m: ctx.registry.resolve_for_states(m, spec.state_columns) for m in methods}
     controllers = {m: _controller(ctx, m, row) for m, row in rows.items()}
     expected = spec.attempts_per_method * len(methods)

@@ -1,6 +1,12 @@
 """Open-loop control: targets, controllers (lifted MPC, PCC DLS), workspace, Algorithm 1."""
 
-from controllers.control.controller import METHODS, Controller, Plan, build_controller
+from controllers.control.controller import (
+    METHOD_KINDS,
+    METHODS,
+    Controller,
+    Plan,
+    build_controller,
+)
 from controllers.control.dls import DLSController, dls_step
 from controllers.control.mpc_controller import MPCController
 from controllers.control.planner import (
@@ -17,6 +23,7 @@ from controllers.control.workspace import Location, Workspace
 
 __all__ = [
     "METHODS",
+    "METHOD_KINDS",
     "Controller",
     "DLSController",
     "Location",

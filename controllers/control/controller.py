@@ -18,9 +18,10 @@ from controllers.control.workspace import Workspace
 from hardware.errors import ConfigError
 from hardware.limits import SafetyLimits
 
-MPC_METHODS: dict[str, str] = {"nnkm": "nink", "lnkm": "link", "mbkm": "mbkm", "ssm": "ssm"}
-"""MPC method name -> the model kind it needs."""
-METHODS: tuple[str, ...] = (*MPC_METHODS, "pcc")
+METHOD_KINDS: dict[str, str] = {"nnkm": "nink", "lnkm": "link", "mbkm": "mbkm", "ssm": "ssm",
+                                "pcc": "pcc"}
+"""Control method name -> the model kind it needs."""
+METHODS: tuple[str, ...] = tuple(METHOD_KINDS)
 
 
 @dataclass(frozen=True)
@@ -35,11 +36,6 @@ class Plan:
     predicted_states: np.ndarray
     solver_log: list[dict[str, Any]] = field(default_factory=list)
     clipped_steps: int = 0
-    desired_state: np.ndarray | None = None
-
-    @property
-    def steps(self) -> int:
-        return len(self.pressures_kpa)
 
 
 class Controller(ABC):
@@ -100,7 +96,7 @@ def build_controller(method: str, model: Any, limits: SafetyLimits,
     if method not in METHODS:
         raise ConfigError(f"control method must be one of {METHODS}, got {method!r}")
     kind = getattr(model, "kind", None)
-    expected = MPC_METHODS.get(method, "pcc")
+    expected = METHOD_KINDS[method]
     if kind != expected:
         raise ConfigError(f"method {method!r} needs a {expected!r} model, got {kind!r}")
     if method == "pcc":

@@ -97,13 +97,14 @@ class DLSController(Controller):
         pressures = np.empty((steps, m))
         states = np.empty((steps + 1, n))
         states[0] = x0
+        x = np.ravel(self.model.tip_state(q)) + offset
         for k in range(steps):
-            x = np.ravel(self.model.tip_state(q)) + offset
             J = np.asarray(self.model.jacobian(q), dtype=float).reshape(n, m)
             # rows carry the weights on both sides, so deg rows weigh like mm rows
             dq = dls_step(np.diag(rows) @ J, x_des - x, self.damping, P)
             dq = np.clip(dq, -max_step, max_step)
             q = np.clip(q + dq, self.limits.min_pressure_kpa, self.limits.max_pressure_kpa)
             pressures[k] = q
-            states[k + 1] = np.ravel(self.model.tip_state(q)) + offset
-        return Plan(pressures, states, [], 0, x_des)
+            x = np.ravel(self.model.tip_state(q)) + offset
+            states[k + 1] = x
+        return Plan(pressures, states)

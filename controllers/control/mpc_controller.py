@@ -45,4 +45,4 @@ class MPCController(Controller):
         x_des = self.workspace(x0).check(target)
         result = self.mpc(x0).plan(x0, x_des, steps, u_prev_kpa)
         return Plan(result.pressures_kpa, result.predicted_states,
-                    [r.as_dict() for r in result.log], result.clipped_steps, x_des)
+                    [r.as_dict() for r in result.log], result.clipped_steps)

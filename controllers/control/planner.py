@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -215,8 +215,7 @@ def trial_summary(result: TrialResult) -> dict[str, Any]:
     """The JSON-friendly numbers of a trial (for trial records and reports)."""
     return {
         "target": result.target.as_dict(),
-        "final_pose": {"x_mm": result.final_pose.x_mm, "y_mm": result.final_pose.y_mm,
-                       "theta_deg": result.final_pose.theta_deg},
+        "final_pose": asdict(result.final_pose),
         "error_mm": result.error_mm,
         "error_deg": result.error_deg,
         "time_to_stable_s": result.time_to_stable_s,

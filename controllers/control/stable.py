@@ -39,10 +39,6 @@ class StableDetector:
             if not math.isfinite(value) or value <= 0:
                 raise ConfigError(f"StableDetector {name} must be positive, got {value}")
 
-    def reset(self) -> None:
-        self._samples.clear()
-        self.stable_since_s = None
-
     def add(self, time_s: float, pose: Pose) -> bool:
         if self._samples and time_s < self._samples[-1][0]:
             raise ConfigError(f"samples must come in time order: {time_s} s after "

@@ -32,20 +32,15 @@ class Target:
     def position_mm(self) -> np.ndarray:
         return np.array([self.x_mm, self.y_mm])
 
-    def shifted_x(self, dx_mm: float) -> Target:
-        """The same target moved dx_mm along the insertion axis (Exp 2's intermediate pose)."""
-        return Target(self.x_mm + dx_mm, self.y_mm, self.theta_deg)
-
     def position_error_mm(self, pose: Pose) -> float:
-        return math.hypot(pose.x_mm - self.x_mm, pose.y_mm - self.y_mm)
+        return pose.position_error_mm(Pose(self.x_mm, self.y_mm))
 
     def orientation_error_deg(self, pose: Pose) -> float | None:
-        """|theta - theta_target| (no wrapping: headings stay in (-90, 90)); None for a position."""
-        return None if self.theta_deg is None else abs(pose.theta_deg - self.theta_deg)
+        """|theta - theta_target| (wrapped, as Pose does); None for a position target."""
+        if self.theta_deg is None:
+            return None
+        return pose.orientation_error_deg(Pose(self.x_mm, self.y_mm, self.theta_deg))
 
     def as_dict(self) -> dict[str, float | None]:
         return {"x_mm": self.x_mm, "y_mm": self.y_mm, "theta_deg": self.theta_deg}
 
-    @classmethod
-    def from_pose(cls, pose: Pose, with_orientation: bool = True) -> Target:
-        return cls(pose.x_mm, pose.y_mm, pose.theta_deg if with_orientation else None)

@@ -11,7 +11,7 @@ import csv
 import json
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -84,16 +84,10 @@ class Attempt(AttemptKey):
             "target_id": self.target_id, "attempt": self.attempt, "status": self.status,
             "imaging_budget": self.imaging_budget, "aimed_at": self.aimed_at.as_dict(),
             **trial_summary(self.result),
-            "initial_pose": _pose_dict(self.result.samples[0].measured),
+            "initial_pose": asdict(self.result.samples[0].measured),
             "plan_pressures_kpa": np.round(plan.pressures_kpa, 3).tolist(),
             **self.extra,
         }
-
-
-def _pose_dict(pose: Pose | None) -> dict[str, float] | None:
-    if pose is None:
-        return None
-    return {"x_mm": pose.x_mm, "y_mm": pose.y_mm, "theta_deg": pose.theta_deg}
 
 
 def settle(session: RigSession, pressures_kpa: Sequence[float],
@@ -136,9 +130,8 @@ def attempt(session: RigSession, controller: Controller, target: Target, steps: 
 def scored_against(result: TrialResult, target: Target) -> TrialResult:
     """`result` with its errors measured from `target`: the real target, not the pose aimed at."""
     final = result.final_pose
-    return TrialResult(target, final, target.position_error_mm(final),
-                       target.orientation_error_deg(final), result.time_to_stable_s,
-                       result.samples, result.plan, result.images_used, result.replans)
+    return replace(result, target=target, error_mm=target.position_error_mm(final),
+                   error_deg=target.orientation_error_deg(final))
 
 
 class RecordWriter:

@@ -36,6 +36,17 @@ def as_features(a: np.ndarray, dim: int, name: str) -> np.ndarray:
     return arr
 
 
+def rollout_arrays(X0: np.ndarray, U: np.ndarray, n_state: int,
+                   n_input: int) -> tuple[np.ndarray, np.ndarray]:
+    """X0 (B, n) and U (B, K, m) as float arrays for a batched rollout, or ModelInputError."""
+    X0 = as_features(X0, n_state, "X0")
+    U = as_features(U, n_input, "U")
+    if X0.ndim != 2 or U.ndim != 3 or U.shape[0] != X0.shape[0]:
+        raise ModelInputError(f"rollout needs X0 (B, n) and U (B, K, m); got "
+                              f"{X0.shape} and {U.shape}")
+    return X0, U
+
+
 PROVENANCE_KEYS = ("dataset", "seed", "training", "software_version", "metrics")
 """Manifest sections written by training (controllers.training), kept through save/load."""
 
@@ -213,11 +224,7 @@ class LiftedLinearModel(ABC):
 
         Evaluation runs every R-step window of a trial at once through this.
         """
-        X0 = as_features(X0, self.n_state, "X0")
-        U = as_features(U, self.n_input, "U")
-        if X0.ndim != 2 or U.ndim != 3 or U.shape[0] != X0.shape[0]:
-            raise ModelInputError(f"rollout needs X0 (B, n) and U (B, K, m); got "
-                                  f"{X0.shape} and {U.shape}")
+        X0, U = rollout_arrays(X0, U, self.n_state, self.n_input)
         A_T, B_T = self.A.T, self.B.T
         z = self.lift(X0)
         states = [self.decode_state(z)]

@@ -17,7 +17,6 @@ import numpy as np
 from controllers.models.base import (
     FittedDims,
     LiftedLinearModel,
-    ModelInputError,
     as_features,
     model_manifest,
     provenance_of,
@@ -155,13 +154,6 @@ class EDMDModel(FittedDims, LiftedLinearModel):
         """Lift a state at rest: every delayed state equals x (what the MPC knows)."""
         x = as_features(x, self.n_state, "x")
         H = np.repeat(x[..., None, :], self.delays + 1, axis=-2)
-        return self._lift_history(H)
-
-    def lift_history(self, H: np.ndarray) -> np.ndarray:
-        """Lift an explicit history H (.., d+1, n), newest state first."""
-        H = as_features(H, self.n_state, "H")
-        if H.ndim < 2 or H.shape[-2] != self.delays + 1:
-            raise ModelInputError(f"H needs {self.delays + 1} states on axis -2, got {H.shape}")
         return self._lift_history(H)
 
     def decode_state(self, z: np.ndarray) -> np.ndarray:

@@ -29,6 +29,7 @@ from controllers.models.base import (
     as_features,
     model_manifest,
     provenance_of,
+    rollout_arrays,
 )
 from hardware.dataset import Dataset
 from hardware.errors import ConfigError, DatasetError
@@ -154,14 +155,10 @@ class PCCModel(FittedDims):
         self._dims_from_dataset(dataset)
         self._state_index = [POSE_COLUMNS.index(c) for c in self.state_columns_]
         has_stage = STAGE_COLUMN in dataset.columns
-        q, x_next, stage = [], [], []
+        _, q, x_next = dataset.snapshot_pairs()
         stages = dataset.column(STAGE_COLUMN) if has_stage else np.zeros(dataset.n_samples)
-        for t in dataset.trial_ids():
-            mask = dataset.trials == t
-            q.append(dataset.inputs[mask][:-1])
-            x_next.append(dataset.states[mask][1:])
-            stage.append(stages[mask][1:])
-        q, x_next, stage = np.vstack(q), np.vstack(x_next), np.concatenate(stage)
+        trials = dataset.trials
+        stage = np.concatenate([stages[trials == t][1:] for t in dataset.trial_ids()])
         if len(q) < 7 * self.n_input_ + 1:
             raise DatasetError(f"{len(q)} pairs are too few to fit the PCC model")
         # Residuals in units of each state's spread, so mm and deg weigh alike.
@@ -211,17 +208,6 @@ class PCCModel(FittedDims):
         return self
 
     # ------------------------------------------------------------------ interface
-    @property
-    def input_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The pressure box of the training data, (low, high) each (m,)."""
-        self._check_fitted()
-        return self.u_low_.copy(), self.u_high_.copy()
-
-    def joint_values(self, q_kpa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(theta_rad, length_mm), each (.., m), for pressures q (.., m) in kPa."""
-        self._check_fitted()
-        return self._joints(as_features(q_kpa, self.n_input_, "q_kpa"), self.params_)
-
     def tip_state(self, q_kpa: np.ndarray, stage_mm: float | None = None) -> np.ndarray:
         """Tip state (.., n) for pressures (.., m) with the stage at `stage_mm`."""
         self._check_fitted()
@@ -243,11 +229,7 @@ class PCCModel(FittedDims):
 
     def rollout(self, X0: np.ndarray, U: np.ndarray) -> np.ndarray:
         """X0 (B, n), U (B, K, m) -> (B, K+1, n): x0, then the static pose of each command."""
-        X0 = as_features(X0, self.n_state, "X0")
-        U = as_features(U, self.n_input, "U")
-        if X0.ndim != 2 or U.ndim != 3 or U.shape[0] != X0.shape[0]:
-            raise ModelInputError(f"rollout needs X0 (B, n) and U (B, K, m); got "
-                                  f"{X0.shape} and {U.shape}")
+        X0, U = rollout_arrays(X0, U, self.n_state, self.n_input)
         return np.concatenate([X0[:, None, :], self.tip_state(U)], axis=1)
 
     def predict(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:

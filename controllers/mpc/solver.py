@@ -68,15 +68,9 @@ class QPSolver:
     ) -> None:
         self.settings = {**DEFAULT_SETTINGS, **settings}
         self.n_variables = P.shape[0]
-        self.n_constraints = A.shape[0]
         self._solver = osqp.OSQP()
         self._solver.setup(P, np.zeros(self.n_variables), A, lower, upper, **self.settings)
         self._ext = self._solver._solver  # the compiled solver (see the module docstring)
-
-    def update_settings(self, **settings: Any) -> None:
-        """Change solver settings in place (e.g. max_iter); P and A stay factored."""
-        self._solver.update_settings(**settings)
-        self.settings.update(settings)
 
     def solve(
         self,

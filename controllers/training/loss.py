@@ -39,12 +39,8 @@ def r_step_terms(net: KoopmanNet, X: torch.Tensor, U: torch.Tensor) -> LossTerms
     u_tilde = net.encode_input(X[:, :-1], U)
     z = net.rollout(gamma[:, 0], u_tilde)
     lifted = torch.mean((z[:, 1:] - gamma[:, 1:]) ** 2)
-    state = torch.mean((net.state_decoder(z) - X) ** 2)
-    if net.nonlinear_input:
-        inverse = torch.mean((net.decode_input(X[:, :-1], u_tilde) - U) ** 2)
-    else:
-        inverse = torch.zeros((), dtype=X.dtype)
-    return LossTerms(lifted, state, inverse)
+    decoded = decoder_terms(net, X, U, z, u_tilde)
+    return LossTerms(lifted, decoded.state, decoded.inverse)
 
 
 def decoder_terms(net: KoopmanNet, X: torch.Tensor, U: torch.Tensor, z: torch.Tensor,

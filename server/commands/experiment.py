@@ -12,17 +12,16 @@ from pathlib import Path
 
 from server.commands.collect import rig_config_from_args
 
-METHODS = "nnkm,lnkm,mbkm,ssm,pcc"
-KIND_OF = {"nnkm": "nink", "lnkm": "link", "mbkm": "mbkm", "ssm": "ssm", "pcc": "pcc"}
-
 
 def register(parser: argparse.ArgumentParser) -> None:
+    from controllers.control import METHODS
+
     parser.add_argument("which", choices=("exp1", "exp2"), help="Exp 1 (Table I) or Exp 2 "
                         "(Table II)")
     parser.add_argument("--dataset", type=Path, required=True,
                         help="dataset folder to train the models on (catheter collect)")
     parser.add_argument("--methods", default=None,
-                        help=f"comma-separated methods (default {METHODS})")
+                        help=f"comma-separated methods (default {','.join(METHODS)})")
     parser.add_argument("--preset", default="fast", help="training preset for NINK and LINK")
     parser.add_argument("--out", type=Path, default=None, help="report folder "
                         "(default data/experiments/<exp>)")
@@ -42,17 +41,17 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.control import build_controller
+    from controllers.control import METHOD_KINDS, METHODS, build_controller
     from controllers.experiments import Exp1Config, Exp2Config, run_exp1, run_exp2
     from controllers.training import train_model
     from hardware.dataset import Dataset
     from hardware.errors import ConfigError
     from hardware.session import open_session
 
-    methods = [m.strip() for m in (args.methods or METHODS).split(",") if m.strip()]
-    unknown = [m for m in methods if m not in KIND_OF]
+    methods = [m.strip() for m in (args.methods or ",".join(METHODS)).split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHOD_KINDS]
     if unknown:
-        raise ConfigError(f"unknown methods {unknown}; choose from {sorted(KIND_OF)}")
+        raise ConfigError(f"unknown methods {unknown}; choose from {sorted(METHOD_KINDS)}")
     budgets = tuple(int(b) for b in args.imaging.split(",") if b.strip())
     out = args.out or Path("data/experiments") / args.which
     dataset = Dataset.load(args.dataset)
@@ -61,9 +60,9 @@ def run(args: argparse.Namespace) -> int:
     with open_session(rig_config_from_args(args)) as session, session.claim(owner):
         controllers = {}
         for method in methods:
-            model, report = train_model(KIND_OF[method], dataset, preset=args.preset,
+            model, report = train_model(METHOD_KINDS[method], dataset, preset=args.preset,
                                         seed=args.seed, state_columns=columns)
-            print(f"trained {method} ({KIND_OF[method]}) in {report.wall_time_s:.1f} s")
+            print(f"trained {method} ({METHOD_KINDS[method]}) in {report.wall_time_s:.1f} s")
             controllers[method] = build_controller(method, model, session.limits,
                                                    session.config.control_period_s)
 

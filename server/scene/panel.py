@@ -15,9 +15,9 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
+from controllers.control import METHOD_KINDS
 from hardware.errors import ConsoleError
 from hardware.pose import angle_difference_deg
-from server.registry import CONTROLLER_MODEL_KIND
 from server.scene.backend import (
     ModelChoice,
     SceneBackend,
@@ -263,7 +263,7 @@ class ControlPanel:
         """Offer the models of the selected controller's kind, its active model first."""
         with self._lock:
             models = list(self._models)
-        kind = CONTROLLER_MODEL_KIND.get(self.controller.value)
+        kind = METHOD_KINDS.get(self.controller.value)
         fitting = sorted(
             (m for m in models if kind is None or m.kind == kind),
             key=lambda m: (not m.active, -m.model_id),

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from controllers.control import METHOD_KINDS
 from server.api.deps import ConsoleDep
 from server.api.schemas import ControllerPublic
-from server.registry import CONTROLLER_DESCRIPTIONS, CONTROLLER_MODEL_KIND
+from server.registry import CONTROLLER_DESCRIPTIONS
 
 router = APIRouter(prefix="/controllers", tags=["controllers"])
 
@@ -17,4 +18,4 @@ def list_controllers(console: ConsoleDep) -> list[ControllerPublic]:
     return [ControllerPublic(name=name, model_kind=kind,
                              description=CONTROLLER_DESCRIPTIONS[name],
                              active_model_id=active.get(kind))
-            for name, kind in CONTROLLER_MODEL_KIND.items()]
+            for name, kind in METHOD_KINDS.items()]
