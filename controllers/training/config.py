@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hardware.errors import ConfigError
 
@@ -34,6 +34,12 @@ class TrainConfig(BaseModel):
     lr_schedule: Literal["constant", "cosine"] = "constant"
     patience: int | None = Field(None, ge=1, description="early stopping on the validation "
                                  "trial; None trains every epoch")
+    input_state: Literal["recorded", "predicted"] = Field(
+        "recorded", description="the state NINK's input encoder sees in the R-step rollout: "
+        "the recorded x_k (eq. 10 as written) or the decoded prediction, as predict() and "
+        "the MPC use it (eq. 13)")
+    ema_decay: float | None = Field(None, gt=0.0, lt=1.0, description="validate and keep an "
+                                    "exponential moving average of the weights")
     weight_decay: float = Field(0.0, ge=0.0)
     lifted_weight: float = Field(1.0, ge=0.0)
     state_weight: float = Field(1.0, ge=0.0)
@@ -45,11 +51,22 @@ class TrainConfig(BaseModel):
                                "threads ran 7x slower than 1 (measured)")
 
 
+    @model_validator(mode="after")
+    def _decoder_phase_needs_recorded_inputs(self) -> TrainConfig:
+        # The decoder-only phase trains on a rollout computed once; with predicted input
+        # states that rollout depends on the very decoder being trained.
+        if self.decoder_epochs and self.input_state == "predicted":
+            raise ValueError("decoder_epochs > 0 needs input_state='recorded': with "
+                             "predicted input states the rollout depends on the decoder")
+        return self
+
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(batch_size=8, lr=1e-3, max_epochs=200, decoder_epochs=50,
                          schedule="paper"),
-    "fast": TrainConfig(batch_size=128, lr=1e-2, max_epochs=100, decoder_epochs=20,
-                        schedule="joint", lr_schedule="cosine", patience=15),
+    "fast": TrainConfig(batch_size=128, lr=1e-2, max_epochs=60, schedule="joint",
+                        lr_schedule="cosine", patience=15, ema_decay=0.98, lifted_weight=0.3,
+                        input_state="predicted"),
 }
 
 

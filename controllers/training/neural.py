@@ -8,18 +8,25 @@ supports it on the CPU, else with the ``foreach`` implementation.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from controllers.evaluation.regimes import trial_windows
 from controllers.models.base import BoxScaler
 from controllers.models.neural import NeuralKoopman, build_neural_model
 from controllers.training.config import TrainConfig
-from controllers.training.loss import LossTerms, decoder_terms, r_step_terms
+from controllers.training.loss import (
+    LossTerms,
+    WindowBatch,
+    decoder_terms,
+    r_step_terms,
+    recorded_rollout,
+)
 from hardware.dataset import Dataset
+from hardware.errors import DatasetError
 
 log = logging.getLogger(__name__)
 
@@ -55,16 +62,37 @@ def torch_generator(seed: int) -> torch.Generator:
 
 
 class _Windows:
-    """Scaled R-step windows of one dataset as tensors."""
+    """Scaled R-step windows of one dataset, drawn as batches that share their samples."""
 
     def __init__(self, dataset: Dataset, horizon: int, state_scaler: BoxScaler,
                  input_scaler: BoxScaler, dtype: torch.dtype) -> None:
-        X, U = trial_windows(dataset, horizon)
-        self.X = torch.as_tensor(state_scaler.transform(X), dtype=dtype)
-        self.U = torch.as_tensor(input_scaler.transform(U), dtype=dtype)
+        states, inputs, rows = [], [], []
+        offset = 0
+        for x, u in dataset.trial_arrays():
+            if len(x) > horizon:
+                rows.append(offset + np.arange(len(x) - horizon)[:, None]
+                            + np.arange(horizon + 1))
+            states.append(x)
+            inputs.append(u)
+            offset += len(x)
+        if not rows:
+            raise DatasetError(f"no trial has the {horizon + 1} samples an R={horizon} "
+                               "window needs")
+        self.samples_x = torch.as_tensor(state_scaler.transform(np.concatenate(states)),
+                                         dtype=dtype)
+        self.samples_u = torch.as_tensor(input_scaler.transform(np.concatenate(inputs)),
+                                         dtype=dtype)
+        self.rows = torch.as_tensor(np.concatenate(rows))
 
     def __len__(self) -> int:
-        return len(self.X)
+        return len(self.rows)
+
+    def batch(self, idx: torch.Tensor | None = None) -> WindowBatch:
+        """The windows `idx` (all when None), each distinct sample listed once."""
+        rows = self.rows if idx is None else self.rows[idx]
+        distinct, position = torch.unique(rows, return_inverse=True)
+        return WindowBatch(self.samples_x[rows], self.samples_u[rows[:, :-1]],
+                           self.samples_x[distinct], self.samples_u[distinct], position)
 
 
 @dataclass
@@ -85,6 +113,42 @@ class _Stopper:
             return False
         self.waited += 1
         return self.patience is not None and self.waited >= self.patience
+
+
+class _WeightAverage:
+    """Exponential moving average of parameters (Polyak averaging).
+
+    Large steps leave the raw weights noisy at the end of training; validating and keeping
+    the average instead gave a smooth validation curve and a lower held-out error (measured,
+    docs/models.md).
+    """
+
+    def __init__(self, params: list[torch.nn.Parameter], decay: float) -> None:
+        self.params, self.decay = params, decay
+        self.average = [p.detach().clone() for p in params]
+
+    def update(self) -> None:
+        with torch.no_grad():
+            for avg, p in zip(self.average, self.params, strict=True):
+                avg.lerp_(p, 1.0 - self.decay)
+
+    def apply(self) -> None:
+        """Replace the weights by their average for good."""
+        with torch.no_grad():
+            for avg, p in zip(self.average, self.params, strict=True):
+                p.copy_(avg)
+
+    @contextmanager
+    def applied(self) -> Iterator[None]:
+        """The averaged weights in place for the duration of the block."""
+        live = [p.detach().clone() for p in self.params]
+        self.apply()
+        try:
+            yield
+        finally:
+            with torch.no_grad():
+                for saved, p in zip(live, self.params, strict=True):
+                    p.copy_(saved)
 
 
 def train_neural(
@@ -131,79 +195,86 @@ def _train(
                 if val is not None else None)
     history: list[dict[str, float | str | None]] = []
 
+    val_batch = val_data.batch() if val_data is not None else None
+
     def run_phase(phase: str, params: list[torch.nn.Parameter], epochs: int,
-                  terms_fn: Callable[[torch.Tensor], LossTerms],
-                  val_terms: Callable[[torch.Tensor, torch.Tensor], LossTerms],
-                  input_w: float) -> int:
+                  train_terms: Callable[[torch.Tensor], LossTerms],
+                  val_terms: Callable[[], LossTerms], input_w: float) -> int:
         weights = (config.lifted_weight, config.state_weight, input_w)
         optimizer = make_adam(params, config.lr, config.weight_decay)
         scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=epochs)
                      if config.lr_schedule == "cosine" else None)
         stopper = _Stopper(config.patience)
+        average = _WeightAverage(params, config.ema_decay) if config.ema_decay else None
         for epoch in range(epochs):
             order = torch.randperm(len(data), generator=generator)
             total, count = 0.0, 0
             for start in range(0, len(order), config.batch_size):
                 idx = order[start: start + config.batch_size]
-                loss = terms_fn(idx).weighted(*weights)
+                loss = train_terms(idx).weighted(*weights)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
+                if average is not None:
+                    average.update()
                 total += float(loss.detach()) * len(idx)
                 count += len(idx)
             if scheduler is not None:
                 scheduler.step()
-            v = None
-            if val_data is not None:
-                with torch.no_grad():
-                    terms = val_terms(val_data.X, val_data.U)
-                # What matters downstream: decoded states, and pressures from u_tilde.
-                v = float(terms.state + input_w * terms.inverse)
+            # Validation and the best-epoch copy use the averaged weights when there are any.
+            with average.applied() if average is not None else nullcontext():
+                v = None
+                if val_batch is not None:
+                    with torch.no_grad():
+                        terms = val_terms()
+                    # What matters downstream: decoded states, and pressures from u_tilde.
+                    v = float(terms.state + input_w * terms.inverse)
+                stop = v is not None and stopper.update(net, epoch, v)
             history.append({"phase": phase, "epoch": epoch, "train_loss": total / count,
                             "val_loss": v, "lr": optimizer.param_groups[0]["lr"]})
             if progress is not None:
                 progress(TrainProgress(phase, epoch, epochs, total / count, v))
-            if v is not None and stopper.update(net, epoch, v):
+            if stop:
                 log.info("%s %s phase stopped early at epoch %d (best %d)", kind, phase,
                          epoch, stopper.best_epoch)
                 break
         if config.patience is not None and stopper.best_state is not None:
             net.load_state_dict(stopper.best_state)
             return stopper.best_epoch
+        if average is not None:
+            average.apply()
         return epoch
 
-    def full_batch(idx: torch.Tensor) -> LossTerms:
-        return r_step_terms(net, data.X[idx], data.U[idx])
+    def r_step(idx: torch.Tensor) -> LossTerms:
+        return r_step_terms(net, data.batch(idx), config.input_state)
 
-    def full_val(X: torch.Tensor, U: torch.Tensor) -> LossTerms:
-        return r_step_terms(net, X, U)
+    def r_step_val() -> LossTerms:
+        return r_step_terms(net, val_batch, config.input_state)
 
     decoders = [p for name, p in net.named_parameters()
                 if name.startswith(("state_decoder", "input_decoder"))]
     if config.schedule == "joint":
-        best_epoch = run_phase("joint", list(net.parameters()), config.max_epochs,
-                               full_batch, full_val, config.input_weight)
+        best_epoch = run_phase("joint", list(net.parameters()), config.max_epochs, r_step,
+                               r_step_val, config.input_weight)
     else:
         first = [p for name, p in net.named_parameters() if not name.startswith("input_decoder")]
         # The input decoder is phase 2's: its inversion term waits until then.
-        best_epoch = run_phase("encode", first, config.max_epochs, full_batch, full_val, 0.0)
+        best_epoch = run_phase("encode", first, config.max_epochs, r_step, r_step_val, 0.0)
     if config.decoder_epochs:
         # Decoders only, on the frozen lifting: the rolled-out z are computed once.
         for name, p in net.named_parameters():
             p.requires_grad_(name.startswith(("state_decoder", "input_decoder")))
         with torch.no_grad():
-            ut_all = net.encode_input(data.X[:, :-1], data.U)
-            z_all = net.rollout(net.state_encoder(data.X[:, 0]), ut_all)
+            z_train = recorded_rollout(net, data.batch())
+            z_val = recorded_rollout(net, val_batch) if val_batch is not None else None
 
-        def dec_batch(idx: torch.Tensor) -> LossTerms:
-            return decoder_terms(net, data.X[idx], data.U[idx], z_all[idx], ut_all[idx])
+        def decode(idx: torch.Tensor) -> LossTerms:
+            return decoder_terms(net, data.batch(idx), z_train[idx])
 
-        def dec_val(X: torch.Tensor, U: torch.Tensor) -> LossTerms:
-            u_tilde = net.encode_input(X[:, :-1], U)
-            z = net.rollout(net.state_encoder(X[:, 0]), u_tilde)
-            return decoder_terms(net, X, U, z, u_tilde)
+        def decode_val() -> LossTerms:
+            return decoder_terms(net, val_batch, z_val)
 
-        run_phase("decode", decoders, config.decoder_epochs, dec_batch, dec_val,
+        run_phase("decode", decoders, config.decoder_epochs, decode, decode_val,
                   config.input_weight)
         for p in net.parameters():
             p.requires_grad_(True)

@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 import torch
 
+from controllers.evaluation.regimes import trial_windows
+from controllers.models.base import BoxScaler
 from controllers.models.neural import KoopmanNet
 from controllers.training import MODEL_KINDS, TrainProgress, resolve_config, train_model
-from controllers.training.loss import r_step_terms
+from controllers.training.loss import WindowBatch, predicted_input_rollout, r_step_terms
+from controllers.training.neural import _WeightAverage, _Windows
 from controllers.training.synthetic import simulate_catheter
 from hardware.dataset import Dataset
 from hardware.errors import ConfigError
@@ -26,21 +29,80 @@ def nink_fast(bigger_dataset: Dataset):
                        batch_size=32)
 
 
+def _tiny_net() -> KoopmanNet:
+    net = KoopmanNet(3, 2, nonlinear_input=True, n_lift=6, state_hidden=(8,), input_hidden=(4,))
+    net.reset_parameters(torch.Generator().manual_seed(0))
+    return net.double()
+
+
 def test_r_step_loss_rolls_out_from_one_encoding() -> None:
-    """The lifted term equals a hand-written loop that encodes x_0 only once."""
-    torch.manual_seed(0)
-    net = KoopmanNet(3, 2, nonlinear_input=True, n_lift=6, state_hidden=(8,),
-                     input_hidden=(4,)).double()
+    """The lifted term equals a hand-written loop that encodes x_0 only once, for both the
+    recorded and the predicted state in the input encoder."""
+    net = _tiny_net()
     X, U = torch.randn(4, 6, 3, dtype=torch.float64), torch.randn(4, 5, 2, dtype=torch.float64)
-    terms = r_step_terms(net, X, U)
-    z = net.state_encoder(X[:, 0])
-    lifted, decoded = [], [torch.mean((net.state_decoder(z) - X[:, 0]) ** 2)]
-    for k in range(5):
-        z = z @ net.A.T + net.encode_input(X[:, k], U[:, k]) @ net.B.T
-        lifted.append(torch.mean((z - net.state_encoder(X[:, k + 1])) ** 2))
-        decoded.append(torch.mean((net.state_decoder(z) - X[:, k + 1]) ** 2))
-    assert torch.allclose(terms.lifted, torch.stack(lifted).mean())
-    assert torch.allclose(terms.state, torch.stack(decoded).mean())
+    for input_state in ("recorded", "predicted"):
+        terms = r_step_terms(net, WindowBatch.of(X, U), input_state)
+        z = net.state_encoder(X[:, 0])
+        lifted, decoded = [], [torch.mean((net.state_decoder(z) - X[:, 0]) ** 2)]
+        for k in range(5):
+            x_in = X[:, k] if input_state == "recorded" else net.state_decoder(z)
+            z = z @ net.A.T + net.encode_input(x_in, U[:, k]) @ net.B.T
+            lifted.append(torch.mean((z - net.state_encoder(X[:, k + 1])) ** 2))
+            decoded.append(torch.mean((net.state_decoder(z) - X[:, k + 1]) ** 2))
+        assert torch.allclose(terms.lifted, torch.stack(lifted).mean()), input_state
+        assert torch.allclose(terms.state, torch.stack(decoded).mean()), input_state
+    recorded, predicted = (r_step_terms(net, WindowBatch.of(X, U), s).state
+                           for s in ("recorded", "predicted"))
+    assert abs(float(recorded.detach() - predicted.detach())) > 1e-9  # the rollouts differ
+
+
+def test_shared_samples_give_the_same_loss_and_gradient(pose_dataset: Dataset) -> None:
+    """Overlapping windows encode each sample once; the loss and its gradient are unchanged."""
+    net = _tiny_net()
+    scaler = BoxScaler.fit(pose_dataset.states)
+    windows = _Windows(pose_dataset, 5, scaler, BoxScaler.fit(pose_dataset.inputs),
+                       torch.float64)
+    shared = windows.batch(torch.tensor([0, 1, 2, 7, 30]))
+    assert len(shared.samples_x) < shared.X.shape[0] * shared.X.shape[1]
+    separate = WindowBatch.of(shared.X, shared.U)
+    for input_state in ("recorded", "predicted"):
+        grads = []
+        for batch in (shared, separate):
+            net.zero_grad()
+            loss = r_step_terms(net, batch, input_state).weighted(1.0, 1.0, 1.0)
+            loss.backward()
+            grads.append((loss.detach(), [p.grad.clone() for p in net.parameters()]))
+        (la, ga), (lb, gb) = grads
+        assert torch.allclose(la, lb)
+        assert all(torch.allclose(a, b) for a, b in zip(ga, gb, strict=True))
+
+
+def test_weight_average_is_an_exponential_average_swapped_in_on_request() -> None:
+    net = _tiny_net()
+    params = list(net.parameters())
+    start = [p.detach().clone() for p in params]
+    average = _WeightAverage(params, decay=0.75)
+    with torch.no_grad():
+        for p in params:
+            p.add_(1.0)
+    average.update()
+    live = [p.detach().clone() for p in params]
+    with average.applied():
+        assert all(torch.allclose(p, s + 0.25) for p, s in zip(params, start, strict=True))
+    assert all(torch.equal(p, q) for p, q in zip(params, live, strict=True))
+    average.apply()
+    assert all(torch.allclose(p, s + 0.25) for p, s in zip(params, start, strict=True))
+
+
+def test_predicted_rollout_is_the_models_prediction(pose_dataset: Dataset) -> None:
+    """Training with input_state='predicted' optimises exactly what predict() computes."""
+    model, _ = train_model("nink", pose_dataset, max_epochs=1, horizon=5, dtype="float64")
+    X, U = trial_windows(pose_dataset, 5)
+    net, scale_x, scale_u = model.net, model.state_scaler, model.input_scaler
+    with torch.no_grad():
+        z0 = net.state_encoder(torch.as_tensor(scale_x.transform(X[:, 0])))
+        _, x_hat = predicted_input_rollout(net, z0, torch.as_tensor(scale_u.transform(U)))
+    assert np.allclose(scale_x.inverse(x_hat.numpy()), model.rollout(X[:, 0], U), atol=1e-9)
 
 
 def test_nink_beats_the_ssm_baseline_on_the_held_out_trial(nink_fast, bigger_dataset) -> None:
@@ -101,3 +163,5 @@ def test_bad_configuration_is_refused(pose_dataset: Dataset) -> None:
         resolve_config("slow")
     with pytest.raises(ValueError, match="batch_size"):
         resolve_config("fast", batch_size=0)
+    with pytest.raises(ValueError, match="input_state='recorded'"):
+        resolve_config("fast", decoder_epochs=5)
