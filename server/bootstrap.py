@@ -4,9 +4,10 @@ Everything is cached under the data directory (``datasets/default``, ``models/de
 and recorded in the store, so a later start finds the rows and returns at once; a store that
 was deleted is rebuilt from the cached folders without collecting or training again. The
 preset ``paper`` uses the paper's protocol (2,586 samples), ``small`` a short one (a quick
-first look); ``off`` skips it. Both train with the ``fast`` preset, which reaches the
-``paper`` training preset's held-out error in a fraction of its time (docs/models.md);
-train with ``paper`` through the API or ``catheter train`` to reproduce the paper exactly.
+first look); ``off`` skips it. Both train with the ``fast`` preset: about 14x quicker than
+the ``paper`` training preset, with a held-out error as low in x and y but about 7 % higher
+in theta (docs/models.md); train with ``paper`` through the API or ``catheter train`` to
+reproduce the paper's protocol.
 
 Besides the active full-state model per kind, it trains the variants the experiments need
 (Exp 1 plans on x, y only: ``default-<kind>-xy``), inactive, so that a first start can run
