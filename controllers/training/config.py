@@ -19,7 +19,8 @@ class TrainConfig(BaseModel):
     lifted + decoded R-step loss, phase 2 freezes all of that and trains the decoders
     (state decoder on the rolled-out lifted states, input decoder as the encoder's inverse)
     for ``decoder_epochs``. The decoder is part of phase 1 because the lifted loss alone is
-    minimised by a constant encoder. ``joint`` trains everything on the sum of the losses,
+    minimised by a constant encoder; without a decoder phase (``decoder_epochs`` 0) phase 1
+    trains the input decoder too. ``joint`` trains everything on the sum of the losses,
     then runs the same decoder-only phase when ``decoder_epochs`` > 0.
     """
 
@@ -49,7 +50,6 @@ class TrainConfig(BaseModel):
     torch_threads: int = Field(1, ge=1, description="intra-op threads while training: these "
                                "nets are too small to gain, and on a loaded 2-core machine 2 "
                                "threads ran 7x slower than 1 (measured)")
-
 
     @model_validator(mode="after")
     def _decoder_phase_needs_recorded_inputs(self) -> TrainConfig:

@@ -15,6 +15,7 @@ same for LINK, whose input encoder ignores the state.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
@@ -61,8 +62,11 @@ class WindowBatch:
         return values[pos]
 
 
+InputState = Literal["recorded", "predicted"]
+
+
 def r_step_terms(net: KoopmanNet, batch: WindowBatch,
-                 input_state: str = "recorded") -> LossTerms:
+                 input_state: InputState = "recorded") -> LossTerms:
     """The three loss terms of one batch of windows.
 
     lifted: ||gamma_k - z_k||^2 for k = 1..R with z_0 = gamma_0 and
@@ -112,8 +116,8 @@ def inversion_error(net: KoopmanNet, batch: WindowBatch,
 
 
 def decoder_terms(net: KoopmanNet, batch: WindowBatch, z: torch.Tensor) -> LossTerms:
-    """Phase 2 of the paper schedule: the decoders on a rollout z (B, R+1, N) of the frozen
-    lifting (the input encoder is frozen too, so its outputs carry no gradient)."""
+    """The decoder-only phase: the decoders on a rollout z (B, R+1, N) of the frozen lifting
+    (the input encoder is frozen too, so its outputs carry no gradient)."""
     with torch.no_grad():
         recorded_tilde = net.encode_input(batch.samples_x, batch.samples_u)
     return LossTerms(torch.zeros((), dtype=batch.X.dtype),

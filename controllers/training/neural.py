@@ -116,27 +116,33 @@ class _Stopper:
 
 
 class _WeightAverage:
-    """Exponential moving average of parameters (Polyak averaging).
+    """Exponential moving average of parameters (Polyak averaging), zero-debiased.
 
     Large steps leave the raw weights noisy at the end of training; validating and keeping
     the average instead gave a smooth validation curve and a lower held-out error (measured,
-    docs/models.md).
+    docs/models.md). As in Adam, the share of the initial weights (decay^t after t updates)
+    is removed, so a short run averages its iterates rather than its starting point.
     """
 
     def __init__(self, params: list[torch.nn.Parameter], decay: float) -> None:
-        self.params, self.decay = params, decay
+        self.params, self.decay, self.updates = params, decay, 0
+        self.initial = [p.detach().clone() for p in params]
         self.average = [p.detach().clone() for p in params]
 
     def update(self) -> None:
+        self.updates += 1
         with torch.no_grad():
             for avg, p in zip(self.average, self.params, strict=True):
                 avg.lerp_(p, 1.0 - self.decay)
 
     def apply(self) -> None:
-        """Replace the weights by their average for good."""
+        """Replace the weights by their (debiased) average for good."""
+        if not self.updates:
+            return
+        initial_share = self.decay ** self.updates
         with torch.no_grad():
-            for avg, p in zip(self.average, self.params, strict=True):
-                p.copy_(avg)
+            for avg, init, p in zip(self.average, self.initial, self.params, strict=True):
+                p.copy_((avg - initial_share * init) / (1.0 - initial_share))
 
     @contextmanager
     def applied(self) -> Iterator[None]:
@@ -163,7 +169,9 @@ def train_neural(
 
     With ``patience`` set and a validation set, training stops after ``patience`` epochs
     without improvement and keeps the weights of the best validation epoch; otherwise it
-    runs every epoch and keeps the last weights (the paper's protocol).
+    runs every epoch and keeps the last weights (the paper's protocol). With ``ema_decay``
+    the weights validated, copied at the best epoch and kept are the averaged ones (the
+    history's train loss stays that of the raw weights).
     """
     threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
@@ -222,7 +230,8 @@ def _train(
             if scheduler is not None:
                 scheduler.step()
             # Validation and the best-epoch copy use the averaged weights when there are any.
-            with average.applied() if average is not None else nullcontext():
+            swap = average is not None and val_batch is not None
+            with average.applied() if swap else nullcontext():
                 v = None
                 if val_batch is not None:
                     with torch.no_grad():
@@ -257,9 +266,12 @@ def _train(
         best_epoch = run_phase("joint", list(net.parameters()), config.max_epochs, r_step,
                                r_step_val, config.input_weight)
     else:
-        first = [p for name, p in net.named_parameters() if not name.startswith("input_decoder")]
-        # The input decoder is phase 2's: its inversion term waits until then.
-        best_epoch = run_phase("encode", first, config.max_epochs, r_step, r_step_val, 0.0)
+        # The input decoder is phase 2's: its inversion term waits for it, if there is one.
+        waits = config.decoder_epochs > 0
+        first = [p for name, p in net.named_parameters()
+                 if not (waits and name.startswith("input_decoder"))]
+        best_epoch = run_phase("encode", first, config.max_epochs, r_step, r_step_val,
+                               0.0 if waits else config.input_weight)
     if config.decoder_epochs:
         # Decoders only, on the frozen lifting: the rolled-out z are computed once.
         for name, p in net.named_parameters():

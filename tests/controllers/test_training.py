@@ -8,7 +8,7 @@ import torch
 
 from controllers.evaluation.regimes import trial_windows
 from controllers.models.base import BoxScaler
-from controllers.models.neural import KoopmanNet
+from controllers.models.neural import KoopmanNet, build_neural_model
 from controllers.training import MODEL_KINDS, TrainProgress, resolve_config, train_model
 from controllers.training.loss import WindowBatch, predicted_input_rollout, r_step_terms
 from controllers.training.neural import _WeightAverage, _Windows
@@ -51,18 +51,25 @@ def test_r_step_loss_rolls_out_from_one_encoding() -> None:
             decoded.append(torch.mean((net.state_decoder(z) - X[:, k + 1]) ** 2))
         assert torch.allclose(terms.lifted, torch.stack(lifted).mean()), input_state
         assert torch.allclose(terms.state, torch.stack(decoded).mean()), input_state
+        u_back = net.decode_input(X[:, :-1], net.encode_input(X[:, :-1], U))
+        assert torch.allclose(terms.inverse, torch.mean((u_back - U) ** 2)), input_state
     recorded, predicted = (r_step_terms(net, WindowBatch.of(X, U), s).state
                            for s in ("recorded", "predicted"))
     assert abs(float(recorded.detach() - predicted.detach())) > 1e-9  # the rollouts differ
 
 
 def test_shared_samples_give_the_same_loss_and_gradient(pose_dataset: Dataset) -> None:
-    """Overlapping windows encode each sample once; the loss and its gradient are unchanged."""
+    """Overlapping windows encode each sample once; the windows, the loss and its gradient
+    are those of the windows taken one by one, across trial boundaries too."""
     net = _tiny_net()
-    scaler = BoxScaler.fit(pose_dataset.states)
-    windows = _Windows(pose_dataset, 5, scaler, BoxScaler.fit(pose_dataset.inputs),
-                       torch.float64)
-    shared = windows.batch(torch.tensor([0, 1, 2, 7, 30]))
+    state_scaler, input_scaler = (BoxScaler.fit(pose_dataset.states),
+                                  BoxScaler.fit(pose_dataset.inputs))
+    windows = _Windows(pose_dataset, 5, state_scaler, input_scaler, torch.float64)
+    X_all, U_all = trial_windows(pose_dataset, 5)
+    idx = torch.tensor([0, 1, 2, 7, len(windows) // 2, len(windows) // 2 + 1, len(windows) - 1])
+    shared = windows.batch(idx)
+    assert torch.allclose(shared.X, torch.as_tensor(state_scaler.transform(X_all[idx])))
+    assert torch.allclose(shared.U, torch.as_tensor(input_scaler.transform(U_all[idx])))
     assert len(shared.samples_x) < shared.X.shape[0] * shared.X.shape[1]
     separate = WindowBatch.of(shared.X, shared.U)
     for input_state in ("recorded", "predicted"):
@@ -77,32 +84,57 @@ def test_shared_samples_give_the_same_loss_and_gradient(pose_dataset: Dataset) -
         assert all(torch.allclose(a, b) for a, b in zip(ga, gb, strict=True))
 
 
-def test_weight_average_is_an_exponential_average_swapped_in_on_request() -> None:
+def test_weight_average_is_a_debiased_exponential_average_swapped_in_on_request() -> None:
     net = _tiny_net()
     params = list(net.parameters())
     start = [p.detach().clone() for p in params]
     average = _WeightAverage(params, decay=0.75)
-    with torch.no_grad():
-        for p in params:
-            p.add_(1.0)
-    average.update()
+    for _ in range(2):                # iterates start + 1 and start + 2
+        with torch.no_grad():
+            for p in params:
+                p.add_(1.0)
+        average.update()
+    # weights 0.25 * 0.75 and 0.25, renormalised: the initial weights drop out
+    expected_shift = (0.1875 * 1 + 0.25 * 2) / (0.1875 + 0.25)
     live = [p.detach().clone() for p in params]
     with average.applied():
-        assert all(torch.allclose(p, s + 0.25) for p, s in zip(params, start, strict=True))
+        assert all(torch.allclose(p, s + expected_shift) for p, s in zip(params, start,
+                                                                          strict=True))
     assert all(torch.equal(p, q) for p, q in zip(params, live, strict=True))
     average.apply()
-    assert all(torch.allclose(p, s + 0.25) for p, s in zip(params, start, strict=True))
+    assert all(torch.allclose(p, s + expected_shift) for p, s in zip(params, start, strict=True))
 
 
 def test_predicted_rollout_is_the_models_prediction(pose_dataset: Dataset) -> None:
-    """Training with input_state='predicted' optimises exactly what predict() computes."""
-    model, _ = train_model("nink", pose_dataset, max_epochs=1, horizon=5, dtype="float64")
+    """The training rollout of input_state='predicted' is exactly what predict() computes."""
+    scale_x, scale_u = BoxScaler.fit(pose_dataset.states), BoxScaler.fit(pose_dataset.inputs)
+    model = build_neural_model("nink", scale_x, scale_u, pose_dataset.state_columns,
+                               pose_dataset.input_columns,
+                               generator=torch.Generator().manual_seed(3), dtype=torch.float64)
     X, U = trial_windows(pose_dataset, 5)
-    net, scale_x, scale_u = model.net, model.state_scaler, model.input_scaler
     with torch.no_grad():
-        z0 = net.state_encoder(torch.as_tensor(scale_x.transform(X[:, 0])))
-        _, x_hat = predicted_input_rollout(net, z0, torch.as_tensor(scale_u.transform(U)))
+        z0 = model.net.state_encoder(torch.as_tensor(scale_x.transform(X[:, 0])))
+        _, x_hat = predicted_input_rollout(model.net, z0, torch.as_tensor(scale_u.transform(U)))
     assert np.allclose(scale_x.inverse(x_hat.numpy()), model.rollout(X[:, 0], U), atol=1e-9)
+
+
+def test_the_config_reaches_the_training_loop(pose_dataset: Dataset) -> None:
+    """input_state and ema_decay change what is trained; without a decoder phase the paper
+    schedule trains the input decoder in phase 1 (it used to stay at its initial weights)."""
+    def run(**overrides):
+        return train_model("nink", pose_dataset, preset="paper", max_epochs=2, horizon=5,
+                           batch_size=64, decoder_epochs=0, **overrides)
+
+    recorded, rec_report = run()
+    predicted, pred_report = run(input_state="predicted")
+    assert rec_report.history[0]["train_loss"] != pred_report.history[0]["train_loss"]
+    averaged, _ = run(ema_decay=0.5)
+    assert not np.array_equal(averaged.A, recorded.A)
+    untrained, _ = run(lr=1e-12)
+    decoder = [k for k in recorded.net.state_dict() if k.startswith("input_decoder")]
+    assert decoder and all(
+        not torch.equal(recorded.net.state_dict()[k], untrained.net.state_dict()[k])
+        for k in decoder)
 
 
 def test_nink_beats_the_ssm_baseline_on_the_held_out_trial(nink_fast, bigger_dataset) -> None:
