@@ -13,12 +13,7 @@ A trial (units: mm, deg, kPa, s on the session's clock):
    the model's own state x_sim = y - d and aims at the target minus d (offset-free MPC
    with an output disturbance; beyond the paper). A re-plan that merely restarted from y
    would keep a model's gain error: a lifted linear model settles where the pressure alone
-   says, and restarting it from a lagging measurement makes it overdrive, not converge.
-   An estimate is trusted only while every component stays within
-   ``DISTURBANCE_TRUST_SIGMAS`` times the model's own held-out open-loop RMSE of that state
-   (from its manifest): a larger one means the model's rollout has drifted, not that an
-   offset appeared, so the model is re-anchored instead: its simulation restarts from y,
-   and the re-plan aims at the target itself;
+   says, and restarting it from a lagging measurement makes it overdrive, not converge;
 4. optionally the linear stage then moves by ``stage_offset_mm`` (Exp 2's dx = x_w - x_d);
 5. the tip is watched until a :class:`StableDetector` declares it stable; those images only
    judge stillness and never feed the controller. The last one is the final pose.
@@ -48,8 +43,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 DEFAULT_MAX_SETTLE_S = 60.0
-DISTURBANCE_TRUST_SIGMAS = 3.0
-"""Disturbance estimates beyond this many held-out open-loop RMSEs re-anchor the model."""
 
 
 class TrialCancelledError(ConsoleError, RuntimeError):
@@ -86,7 +79,6 @@ class TrialResult:
     plan: Plan
     images_used: int = 0
     replans: list[Plan] = field(default_factory=list)
-    reanchors: int = 0                       # images whose disturbance estimate was refused
 
     @property
     def stable(self) -> bool:
@@ -152,10 +144,8 @@ def run_open_loop_trial(
     plan = controller.plan(pose0.as_array(n), target, steps, u_prev_kpa=u_prev)
     current, offset = plan, 0
     replans: list[Plan] = []
-    x_anchor, u_start = pose0.as_array(n), u_prev.copy()
-    applied: list[np.ndarray] = []   # pressures applied since the model was last anchored
-    trust = disturbance_bound(controller.model, n)
-    reanchors = 0
+    x_initial, u_start = pose0.as_array(n), u_prev.copy()
+    applied: list[np.ndarray] = []
     image_at = set(imaging_steps(steps, imaging_budget))
     started_s = session.now_s()
     for k in range(steps):
@@ -163,14 +153,8 @@ def run_open_loop_trial(
         if k in image_at:
             pose = session.measure_pose()
             record("image", None, None, pose)
-            x_sim = controller.simulate(x_anchor, np.array(applied), u_start)[-1]
+            x_sim = controller.simulate(x_initial, np.array(applied), u_start)[-1]
             bias = pose.as_array(n) - x_sim
-            if trust is not None and np.any(np.abs(bias) > trust):
-                log.info("disturbance estimate %s exceeds %s; re-anchoring the model at the "
-                         "image", np.round(bias, 2), np.round(trust, 2))
-                x_anchor, u_start, applied = pose.as_array(n), u_prev.copy(), []
-                x_sim, bias = x_anchor, np.zeros(n)
-                reanchors += 1
             current = controller.plan(x_sim, _aim(controller, target, bias, x_sim), steps - k,
                                       u_prev_kpa=u_prev)
             offset = k
@@ -210,20 +194,7 @@ def run_open_loop_trial(
         plan=plan,
         images_used=len(replans),
         replans=replans,
-        reanchors=reanchors,
     )
-
-
-def disturbance_bound(model: Any, n: int) -> np.ndarray | None:
-    """Per state, the largest disturbance estimate to trust: DISTURBANCE_TRUST_SIGMAS times
-    the model's held-out open-loop RMSE; None (trust all) when its manifest has none."""
-    manifest = getattr(model, "manifest", None) or {}
-    open_loop = manifest.get("metrics", {}).get("open_loop", {})
-    columns = list(manifest.get("state_columns", []))[:n]
-    rmse = [open_loop.get(c, {}).get("rmse") for c in columns]
-    if len(rmse) != n or any(r is None or not np.isfinite(r) or r <= 0 for r in rmse):
-        return None
-    return DISTURBANCE_TRUST_SIGMAS * np.asarray(rmse, dtype=float)
 
 
 def _aim(controller: Controller, target: Target, bias: np.ndarray, x: np.ndarray) -> Target:
@@ -249,7 +220,6 @@ def trial_summary(result: TrialResult) -> dict[str, Any]:
         "error_deg": result.error_deg,
         "time_to_stable_s": result.time_to_stable_s,
         "images_used": result.images_used,
-        "reanchors": result.reanchors,
         "clipped_steps": result.plan.clipped_steps,
         "fallback_steps": sum(bool(r.get("fallback")) for r in result.plan.solver_log),
     }

@@ -111,41 +111,6 @@ def test_images_during_the_motion_shrink_a_model_error() -> None:
     assert errors[8] < 0.2 * errors[0]
 
 
-class ScoredToyModel(ToyLinearModel):
-    """A toy model whose manifest reports a held-out open-loop RMSE, as trained ones do."""
-
-    def __init__(self, open_loop_rmse_mm: float) -> None:
-        super().__init__()
-        self.open_loop_rmse_mm = open_loop_rmse_mm
-
-    @property
-    def manifest(self) -> dict:
-        columns = ("x_mm", "y_mm")
-        return {**super().manifest, "state_columns": list(columns), "metrics": {
-            "open_loop": {c: {"rmse": self.open_loop_rmse_mm} for c in columns}}}
-
-
-def test_an_implausible_disturbance_estimate_reanchors_the_model() -> None:
-    """Estimates beyond 3x the model's own open-loop RMSE restart its simulation from the
-    image and aim at the target itself; plausible ones keep the offset correction."""
-    plant = ToyLinearModel(B=ToyLinearModel().B * 1.25)
-    target = Target(20.0, 15.0)
-    trusting = run_open_loop_trial(FakeRig(plant), controller_for(ToyLinearModel()), target, 30,
-                                   imaging_budget=2)
-    loose = run_open_loop_trial(FakeRig(plant),
-                                controller_for(ScoredToyModel(100.0)),
-                                target, 30, imaging_budget=2)
-    assert loose.reanchors == 0 and loose.error_mm == pytest.approx(trusting.error_mm)
-    rig = FakeRig(plant)
-    strict = run_open_loop_trial(rig, controller_for(ScoredToyModel(0.01)), target, 30,
-                                 imaging_budget=2)
-    assert strict.reanchors == 2
-    images = [s.measured for s in strict.samples if s.phase == "image"]
-    for replan, pose in zip(strict.replans, images, strict=True):
-        assert np.allclose(replan.predicted_states[0], [pose.x_mm, pose.y_mm])
-    assert strict.error_mm != pytest.approx(trusting.error_mm)
-
-
 def test_unlimited_images_run_closed_loop_every_step() -> None:
     model = ToyLinearModel()
     result = run_open_loop_trial(FakeRig(ToyLinearModel(B=model.B * 0.8)),
