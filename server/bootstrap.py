@@ -4,7 +4,7 @@ Everything is cached under the data directory (``datasets/default``, ``models/de
 and recorded in the store, so a later start finds the rows and returns at once; a store that
 was deleted is rebuilt from the cached folders without collecting or training again. The
 preset ``paper`` uses the paper's protocol (2,586 samples), ``small`` a short one (a quick
-first look); ``off`` skips it. Both train with the ``fast`` preset: about 14x quicker than
+first look); ``off`` skips it. Both train with the ``fast`` preset: 11 to 14x quicker than
 the ``paper`` training preset, with a held-out error as low in x and y but about 7 % higher
 in theta (docs/models.md); train with ``paper`` through the API or ``catheter train`` to
 reproduce the paper's protocol.
