@@ -24,21 +24,28 @@ class Predictor(Protocol):
     def rollout(self, X0: np.ndarray, U: np.ndarray) -> np.ndarray: ...
 
 
-def trial_windows(dataset: Dataset, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """X (W, R+1, n) and U (W, R, m): every window of R steps that stays inside one trial."""
+def window_rows(dataset: Dataset, horizon: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """States (T, n) and inputs (T, m) trial after trial, and rows (W, R+1): the sample
+    numbers of every window of R steps that stays inside one trial."""
     if horizon < 1:
         raise DatasetError(f"the horizon must be >= 1 step, got {horizon}")
-    xs, us = [], []
-    for states, inputs in dataset.trial_arrays():
-        rows = len(states)
-        if rows < horizon + 1:
-            continue
-        idx = np.arange(rows - horizon)[:, None] + np.arange(horizon + 1)
-        xs.append(states[idx])
-        us.append(inputs[idx[:, :-1]])
-    if not xs:
+    states, inputs, rows = [], [], []
+    offset = 0
+    for x, u in dataset.trial_arrays():
+        if len(x) > horizon:
+            rows.append(offset + np.arange(len(x) - horizon)[:, None] + np.arange(horizon + 1))
+        states.append(x)
+        inputs.append(u)
+        offset += len(x)
+    if not rows:
         raise DatasetError(f"no trial has the {horizon + 1} samples an R={horizon} window needs")
-    return np.concatenate(xs), np.concatenate(us)
+    return np.concatenate(states), np.concatenate(inputs), np.concatenate(rows)
+
+
+def trial_windows(dataset: Dataset, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """X (W, R+1, n) and U (W, R, m): every window of R steps that stays inside one trial."""
+    states, inputs, rows = window_rows(dataset, horizon)
+    return states[rows], inputs[rows[:, :-1]]
 
 
 def r_step_predictions(model: Predictor, dataset: Dataset,

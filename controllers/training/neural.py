@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from controllers.evaluation.regimes import window_rows
 from controllers.models.base import BoxScaler
 from controllers.models.neural import NeuralKoopman, build_neural_model
 from controllers.training.config import TrainConfig
@@ -26,7 +27,6 @@ from controllers.training.loss import (
     recorded_rollout,
 )
 from hardware.dataset import Dataset
-from hardware.errors import DatasetError
 
 log = logging.getLogger(__name__)
 
@@ -66,23 +66,10 @@ class _Windows:
 
     def __init__(self, dataset: Dataset, horizon: int, state_scaler: BoxScaler,
                  input_scaler: BoxScaler, dtype: torch.dtype) -> None:
-        states, inputs, rows = [], [], []
-        offset = 0
-        for x, u in dataset.trial_arrays():
-            if len(x) > horizon:
-                rows.append(offset + np.arange(len(x) - horizon)[:, None]
-                            + np.arange(horizon + 1))
-            states.append(x)
-            inputs.append(u)
-            offset += len(x)
-        if not rows:
-            raise DatasetError(f"no trial has the {horizon + 1} samples an R={horizon} "
-                               "window needs")
-        self.samples_x = torch.as_tensor(state_scaler.transform(np.concatenate(states)),
-                                         dtype=dtype)
-        self.samples_u = torch.as_tensor(input_scaler.transform(np.concatenate(inputs)),
-                                         dtype=dtype)
-        self.rows = torch.as_tensor(np.concatenate(rows))
+        states, inputs, rows = window_rows(dataset, horizon)
+        self.samples_x = torch.as_tensor(state_scaler.transform(states), dtype=dtype)
+        self.samples_u = torch.as_tensor(input_scaler.transform(inputs), dtype=dtype)
+        self.rows = torch.as_tensor(rows)
 
     def __len__(self) -> int:
         return len(self.rows)
