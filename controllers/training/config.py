@@ -8,6 +8,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hardware.errors import ConfigError
 
+InputState = Literal["recorded", "predicted"]
+"""Which state NINK's input encoder sees in the R-step rollout (controllers.training.loss)."""
+
 DEFAULT_HORIZON = 20
 """R of the R-step loss; at least the MPC horizon (20 steps, 10 s at 2 Hz)."""
 
@@ -35,7 +38,7 @@ class TrainConfig(BaseModel):
     lr_schedule: Literal["constant", "cosine"] = "constant"
     patience: int | None = Field(None, ge=1, description="early stopping on the validation "
                                  "trial; None trains every epoch")
-    input_state: Literal["recorded", "predicted"] = Field(
+    input_state: InputState = Field(
         "recorded", description="the state NINK's input encoder sees in the R-step rollout: "
         "the recorded x_k (eq. 10 as written) or the decoded prediction, as predict() and "
         "the MPC use it (eq. 13)")

@@ -15,11 +15,11 @@ same for LINK, whose input encoder ignores the state.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import torch
 
 from controllers.models.neural import KoopmanNet
+from controllers.training.config import InputState
 
 
 @dataclass(frozen=True)
@@ -48,21 +48,10 @@ class WindowBatch:
     samples_u: torch.Tensor
     position: torch.Tensor
 
-    @classmethod
-    def of(cls, X: torch.Tensor, U: torch.Tensor) -> WindowBatch:
-        """Windows that share nothing (every step its own sample; the last input unused)."""
-        B, steps, n = X.shape
-        last = torch.zeros_like(U[:, :1])
-        return cls(X, U, X.reshape(-1, n), torch.cat([U, last], dim=1).reshape(B * steps, -1),
-                   torch.arange(B * steps).reshape(B, steps))
-
     def per_step(self, values: torch.Tensor, inputs: bool = False) -> torch.Tensor:
         """Per-sample values (S, d) -> per window step (B, R+1, d), or (B, R, d) for inputs."""
         pos = self.position[:, :-1] if inputs else self.position
         return values[pos]
-
-
-InputState = Literal["recorded", "predicted"]
 
 
 def r_step_terms(net: KoopmanNet, batch: WindowBatch,

@@ -186,11 +186,9 @@ def _train(
                                train.input_columns, generator=generator, dtype=dtype)
     net = model.net
     data = _Windows(train, config.horizon, state_scaler, input_scaler, dtype)
-    val_data = (_Windows(val, config.horizon, state_scaler, input_scaler, dtype)
-                if val is not None else None)
+    val_batch = (_Windows(val, config.horizon, state_scaler, input_scaler, dtype).batch()
+                 if val is not None else None)
     history: list[dict[str, float | str | None]] = []
-
-    val_batch = val_data.batch() if val_data is not None else None
 
     def run_phase(phase: str, params: list[torch.nn.Parameter], epochs: int,
                   train_terms: Callable[[torch.Tensor], LossTerms],

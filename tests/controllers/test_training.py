@@ -29,6 +29,14 @@ def nink_fast(bigger_dataset: Dataset):
                        batch_size=32)
 
 
+def unshared(X: torch.Tensor, U: torch.Tensor) -> WindowBatch:
+    """Windows that share nothing: every step its own sample (the last input unused)."""
+    B, steps, n = X.shape
+    last = torch.zeros_like(U[:, :1])
+    return WindowBatch(X, U, X.reshape(-1, n), torch.cat([U, last], dim=1).reshape(B * steps, -1),
+                       torch.arange(B * steps).reshape(B, steps))
+
+
 def _tiny_net() -> KoopmanNet:
     net = KoopmanNet(3, 2, nonlinear_input=True, n_lift=6, state_hidden=(8,), input_hidden=(4,))
     net.reset_parameters(torch.Generator().manual_seed(0))
@@ -41,7 +49,7 @@ def test_r_step_loss_rolls_out_from_one_encoding() -> None:
     net = _tiny_net()
     X, U = torch.randn(4, 6, 3, dtype=torch.float64), torch.randn(4, 5, 2, dtype=torch.float64)
     for input_state in ("recorded", "predicted"):
-        terms = r_step_terms(net, WindowBatch.of(X, U), input_state)
+        terms = r_step_terms(net, unshared(X, U), input_state)
         z = net.state_encoder(X[:, 0])
         lifted, decoded = [], [torch.mean((net.state_decoder(z) - X[:, 0]) ** 2)]
         for k in range(5):
@@ -53,7 +61,7 @@ def test_r_step_loss_rolls_out_from_one_encoding() -> None:
         assert torch.allclose(terms.state, torch.stack(decoded).mean()), input_state
         u_back = net.decode_input(X[:, :-1], net.encode_input(X[:, :-1], U))
         assert torch.allclose(terms.inverse, torch.mean((u_back - U) ** 2)), input_state
-    recorded, predicted = (r_step_terms(net, WindowBatch.of(X, U), s).state
+    recorded, predicted = (r_step_terms(net, unshared(X, U), s).state
                            for s in ("recorded", "predicted"))
     assert abs(float(recorded.detach() - predicted.detach())) > 1e-9  # the rollouts differ
 
@@ -71,7 +79,7 @@ def test_shared_samples_give_the_same_loss_and_gradient(pose_dataset: Dataset) -
     assert torch.allclose(shared.X, torch.as_tensor(state_scaler.transform(X_all[idx])))
     assert torch.allclose(shared.U, torch.as_tensor(input_scaler.transform(U_all[idx])))
     assert len(shared.samples_x) < shared.X.shape[0] * shared.X.shape[1]
-    separate = WindowBatch.of(shared.X, shared.U)
+    separate = unshared(shared.X, shared.U)
     for input_state in ("recorded", "predicted"):
         grads = []
         for batch in (shared, separate):
