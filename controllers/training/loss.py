@@ -54,13 +54,15 @@ class WindowBatch:
         return values[pos]
 
 
-def r_step_terms(net: KoopmanNet, batch: WindowBatch,
-                 input_state: InputState = "recorded") -> LossTerms:
+def r_step_terms(net: KoopmanNet, batch: WindowBatch, input_state: InputState = "recorded",
+                 with_inverse: bool = True) -> LossTerms:
     """The three loss terms of one batch of windows.
 
     lifted: ||gamma_k - z_k||^2 for k = 1..R with z_0 = gamma_0 and
     z_{k+1} = A z_k + B u_tilde_k; state: ||x_k - Phi_x^d(z_k)||^2 for k = 0..R;
-    inverse (NINK): ||u_k - Phi_u^d(x_k, Phi_u^e(x_k, u_k))||^2 on the recorded pairs.
+    inverse (NINK): ||u_k - Phi_u^d(x_k, Phi_u^e(x_k, u_k))||^2 on the recorded pairs, or
+    zero without ``with_inverse`` (a phase that gives it no weight: at the paper's batch of
+    8 computing it anyway took 15 % of an update).
     """
     gamma = batch.per_step(net.state_encoder(batch.samples_x))
     recorded_tilde = net.encode_input(batch.samples_x, batch.samples_u)
@@ -71,7 +73,8 @@ def r_step_terms(net: KoopmanNet, batch: WindowBatch,
         x_hat = net.state_decoder(z)
     return LossTerms(torch.mean((z[:, 1:] - gamma[:, 1:]) ** 2),
                      torch.mean((x_hat - batch.X) ** 2),
-                     inversion_error(net, batch, recorded_tilde))
+                     inversion_error(net, batch, recorded_tilde) if with_inverse
+                     else torch.zeros((), dtype=batch.X.dtype))
 
 
 def recorded_rollout(net: KoopmanNet, batch: WindowBatch, gamma: torch.Tensor | None = None,

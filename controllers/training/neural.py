@@ -239,24 +239,25 @@ def _train(
             average.apply()
         return epoch
 
-    def r_step(idx: torch.Tensor) -> LossTerms:
-        return r_step_terms(net, data.batch(idx), config.input_state)
-
-    def r_step_val() -> LossTerms:
-        return r_step_terms(net, val_batch, config.input_state)
+    def r_step(input_w: float) -> tuple[Callable[[torch.Tensor], LossTerms],
+                                        Callable[[], LossTerms]]:
+        """The training and validation terms of a phase that weighs the inverse by input_w."""
+        with_inverse = input_w > 0
+        return (lambda idx: r_step_terms(net, data.batch(idx), config.input_state, with_inverse),
+                lambda: r_step_terms(net, val_batch, config.input_state, with_inverse))
 
     decoders = [p for name, p in net.named_parameters()
                 if name.startswith(("state_decoder", "input_decoder"))]
     if config.schedule == "joint":
-        best_epoch = run_phase("joint", list(net.parameters()), config.max_epochs, r_step,
-                               r_step_val, config.input_weight)
+        best_epoch = run_phase("joint", list(net.parameters()), config.max_epochs,
+                               *r_step(config.input_weight), config.input_weight)
     else:
         # The input decoder is phase 2's: its inversion term waits for it, if there is one.
         waits = config.decoder_epochs > 0
         first = [p for name, p in net.named_parameters()
                  if not (waits and name.startswith("input_decoder"))]
-        best_epoch = run_phase("encode", first, config.max_epochs, r_step, r_step_val,
-                               0.0 if waits else config.input_weight)
+        input_w = 0.0 if waits else config.input_weight
+        best_epoch = run_phase("encode", first, config.max_epochs, *r_step(input_w), input_w)
     if config.decoder_epochs:
         # Decoders only, on the frozen lifting: the rolled-out z are computed once.
         for name, p in net.named_parameters():

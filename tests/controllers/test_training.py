@@ -61,6 +61,10 @@ def test_r_step_loss_rolls_out_from_one_encoding() -> None:
         assert torch.allclose(terms.state, torch.stack(decoded).mean()), input_state
         u_back = net.decode_input(X[:, :-1], net.encode_input(X[:, :-1], U))
         assert torch.allclose(terms.inverse, torch.mean((u_back - U) ** 2)), input_state
+        skipped = r_step_terms(net, unshared(X, U), input_state, with_inverse=False)
+        assert float(skipped.inverse) == 0.0 and float(terms.inverse.detach()) > 0.0
+        assert torch.equal(skipped.lifted, terms.lifted), input_state
+        assert torch.equal(skipped.state, terms.state), input_state
     recorded, predicted = (r_step_terms(net, unshared(X, U), s).state
                            for s in ("recorded", "predicted"))
     assert abs(float(recorded.detach() - predicted.detach())) > 1e-9  # the rollouts differ
