@@ -64,6 +64,10 @@ class ModelArtifactError(ConsoleError, ValueError):
     """A saved model is corrupt, incomplete or does not match what was asked for."""
 
 
+class TrainingDivergedError(ConsoleError, RuntimeError):
+    """A model's training loss became NaN or inf (usually a learning rate too large)."""
+
+
 class UnreachableTargetError(ConsoleError, ValueError):
     """A target lies outside the reachable workspace.
 

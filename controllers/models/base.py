@@ -31,8 +31,11 @@ def as_features(a: np.ndarray, dim: int, name: str) -> np.ndarray:
     arr = np.asarray(a, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != dim:
         raise ModelInputError(f"{name} must have {dim} entries on its last axis, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ModelInputError(f"{name} holds NaN or inf: {arr.tolist()}")
+    finite = np.isfinite(arr)
+    if not finite.all():
+        first = tuple(int(i) for i in np.argwhere(~finite)[0])
+        raise ModelInputError(f"{name} holds NaN or inf: {int((~finite).sum())} of "
+                              f"{arr.size} entries, the first at index {first}")
     return arr
 
 

@@ -27,6 +27,7 @@ from controllers.training.loss import (
     recorded_rollout,
 )
 from hardware.dataset import Dataset
+from hardware.errors import TrainingDivergedError
 
 log = logging.getLogger(__name__)
 
@@ -212,6 +213,10 @@ def _train(
                     average.update()
                 total += float(loss.detach()) * len(idx)
                 count += len(idx)
+            if not np.isfinite(total):
+                raise TrainingDivergedError(
+                    f"{kind} training diverged in the {phase} phase, epoch {epoch}: the loss "
+                    f"is {total / count}; lower the learning rate (now {config.lr:g})")
             if scheduler is not None:
                 scheduler.step()
             # Validation and the best-epoch copy use the averaged weights when there are any.

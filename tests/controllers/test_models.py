@@ -125,7 +125,8 @@ def test_bad_inputs_and_unfitted_models_raise(pose_dataset: Dataset) -> None:
     model = LinearStateSpace().fit(pose_dataset)
     with pytest.raises(ModelInputError, match="3 entries"):
         model.lift(np.zeros(2))
-    with pytest.raises(ModelInputError, match="NaN"):
+    with pytest.raises(ModelInputError,
+                       match=r"NaN or inf: 1 of 3 entries, the first at index \(1,\)"):
         model.predict(np.array([0.0, np.nan, 0.0]), np.zeros((2, 2)))
     with pytest.raises(ConfigError, match="scale_only"):
         build_neural_model("link", BoxScaler.fit(pose_dataset.states),

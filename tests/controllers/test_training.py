@@ -14,7 +14,7 @@ from controllers.training.loss import WindowBatch, predicted_input_rollout, r_st
 from controllers.training.neural import _WeightAverage, _Windows
 from controllers.training.synthetic import simulate_catheter
 from hardware.dataset import Dataset
-from hardware.errors import ConfigError
+from hardware.errors import ConfigError, TrainingDivergedError
 
 
 @pytest.fixture(scope="module")
@@ -209,3 +209,12 @@ def test_bad_configuration_is_refused(pose_dataset: Dataset) -> None:
         resolve_config("fast", batch_size=0)
     with pytest.raises(ValueError, match="input_state='recorded'"):
         resolve_config("fast", decoder_epochs=5)
+
+
+def test_a_diverging_run_says_so(pose_dataset: Dataset) -> None:
+    """A learning rate far too large ends in NaN; the error names the epoch and the cure
+    instead of surfacing later as NaN weights."""
+    with pytest.raises(TrainingDivergedError, match=r"diverged in the joint phase, epoch \d+.*"
+                       r"lower the learning rate \(now 1e\+06\)"):
+        train_model("nink", pose_dataset, preset="fast", seed=0, lr=1e6, max_epochs=5,
+                    ema_decay=None)
