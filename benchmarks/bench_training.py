@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import sys
 import time
 from pathlib import Path
 
@@ -49,7 +50,7 @@ def _rmse_text(rmse: dict[str, float]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").partition("\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0],
                         help="training seeds; the comparison uses the mean RMSE over them")
     seeds = parser.parse_args(argv or []).seeds
@@ -71,13 +72,12 @@ def main(argv: list[str] | None = None) -> None:
         means[preset] = {s: float(np.mean([r[s] for r in per_seed])) for s in per_seed[0]}
         if len(seeds) > 1:
             print(f"{preset:>5} mean of {len(seeds)} seeds: {_rmse_text(means[preset])}")
-    print(f"ratio paper / fast wall time: {walls['paper'] / walls['fast']:.1f}x")
+    summed = " (summed over the seeds)" if len(seeds) > 1 else ""
+    print(f"ratio paper / fast wall time{summed}: {walls['paper'] / walls['fast']:.1f}x")
     worse = [s for s in means["fast"] if means["fast"][s] > means["paper"][s]]
     print("fast held-out RMSE no worse than paper on every state" if not worse
           else f"fast is worse than paper on {worse}")
 
 
 if __name__ == "__main__":
-    import sys
-
     main(sys.argv[1:])

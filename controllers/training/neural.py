@@ -213,10 +213,6 @@ def _train(
                     average.update()
                 total += float(loss.detach()) * len(idx)
                 count += len(idx)
-            if not np.isfinite(total):
-                raise TrainingDivergedError(
-                    f"{kind} training diverged in the {phase} phase, epoch {epoch}: the loss "
-                    f"is {total / count}; lower the learning rate (now {config.lr:g})")
             if scheduler is not None:
                 scheduler.step()
             # Validation and the best-epoch copy use the averaged weights when there are any.
@@ -228,6 +224,8 @@ def _train(
                         terms = val_terms()
                     # What matters downstream: decoded states, and pressures from u_tilde.
                     v = float(terms.state + input_w * terms.inverse)
+                _check_finite(f"{kind} training, {phase} phase, epoch {epoch + 1} of {epochs}",
+                              total / count, v, params, config.lr)
                 stop = v is not None and stopper.update(net, epoch, v)
             history.append({"phase": phase, "epoch": epoch, "train_loss": total / count,
                             "val_loss": v, "lr": optimizer.param_groups[0]["lr"]})
@@ -245,24 +243,25 @@ def _train(
         return epoch
 
     def r_step(input_w: float) -> tuple[Callable[[torch.Tensor], LossTerms],
-                                        Callable[[], LossTerms]]:
-        """The training and validation terms of a phase that weighs the inverse by input_w."""
+                                        Callable[[], LossTerms], float]:
+        """The training and validation terms of a phase that weighs the inverse by input_w,
+        and that weight (run_phase's last three arguments)."""
         with_inverse = input_w > 0
         return (lambda idx: r_step_terms(net, data.batch(idx), config.input_state, with_inverse),
-                lambda: r_step_terms(net, val_batch, config.input_state, with_inverse))
+                lambda: r_step_terms(net, val_batch, config.input_state, with_inverse), input_w)
 
     decoders = [p for name, p in net.named_parameters()
                 if name.startswith(("state_decoder", "input_decoder"))]
     if config.schedule == "joint":
         best_epoch = run_phase("joint", list(net.parameters()), config.max_epochs,
-                               *r_step(config.input_weight), config.input_weight)
+                               *r_step(config.input_weight))
     else:
         # The input decoder is phase 2's: its inversion term waits for it, if there is one.
         waits = config.decoder_epochs > 0
         first = [p for name, p in net.named_parameters()
                  if not (waits and name.startswith("input_decoder"))]
-        input_w = 0.0 if waits else config.input_weight
-        best_epoch = run_phase("encode", first, config.max_epochs, *r_step(input_w), input_w)
+        best_epoch = run_phase("encode", first, config.max_epochs,
+                               *r_step(0.0 if waits else config.input_weight))
     if config.decoder_epochs:
         # Decoders only, on the frozen lifting: the rolled-out z are computed once.
         for name, p in net.named_parameters():
@@ -284,6 +283,20 @@ def _train(
     model.sync_from_net()
     model.tilde_bounds = _tilde_box(model, train)
     return model, history, best_epoch
+
+
+def _check_finite(where: str, train_loss: float, val_loss: float | None,
+                  params: list[torch.nn.Parameter], lr: float) -> None:
+    """TrainingDivergedError unless the epoch's training loss, the validation loss after its
+    last update and the weights are finite: a NaN surfacing later, in the evaluation, would
+    not say where it began."""
+    weights_finite = all(bool(torch.isfinite(p).all()) for p in params)
+    if np.isfinite(train_loss) and np.isfinite(val_loss or 0.0) and weights_finite:
+        return
+    raise TrainingDivergedError(
+        f"{where} diverged: the training loss is {train_loss}, the validation loss "
+        f"{val_loss}, and the weights are {'' if weights_finite else 'not '}finite; lower the "
+        f"learning rate (now {lr:g})")
 
 
 def _tilde_box(model: NeuralKoopman, train: Dataset) -> tuple[np.ndarray, np.ndarray]:

@@ -10,6 +10,7 @@ from controllers.evaluation.regimes import trial_windows
 from controllers.models.base import BoxScaler
 from controllers.models.neural import KoopmanNet, build_neural_model
 from controllers.training import MODEL_KINDS, TrainProgress, resolve_config, train_model
+from controllers.training import loss as loss_module
 from controllers.training.loss import WindowBatch, predicted_input_rollout, r_step_terms
 from controllers.training.neural import _WeightAverage, _Windows
 from controllers.training.synthetic import simulate_catheter
@@ -213,8 +214,27 @@ def test_bad_configuration_is_refused(pose_dataset: Dataset) -> None:
 
 def test_a_diverging_run_says_so(pose_dataset: Dataset) -> None:
     """A learning rate far too large ends in NaN; the error names the epoch and the cure
-    instead of surfacing later as NaN weights."""
-    with pytest.raises(TrainingDivergedError, match=r"diverged in the joint phase, epoch \d+.*"
+    instead of surfacing later as NaN weights, also when the loss was still finite before
+    the one update that broke the weights (one batch, one epoch)."""
+    with pytest.raises(TrainingDivergedError, match=r"joint phase, epoch \d+ of 5 diverged.*"
                        r"lower the learning rate \(now 1e\+06\)"):
         train_model("nink", pose_dataset, preset="fast", seed=0, lr=1e6, max_epochs=5,
                     ema_decay=None)
+    for preset in ("fast", "paper"):
+        with pytest.raises(TrainingDivergedError, match=r"epoch 1 of 1 diverged: the training "
+                           r"loss is [\d.]+, the validation loss (nan|inf)"):
+            train_model("nink", pose_dataset, preset=preset, seed=0, lr=1e6, max_epochs=1,
+                        ema_decay=None, batch_size=100_000, decoder_epochs=0)
+
+
+def test_a_phase_without_inverse_weight_skips_the_inversion_term(
+        pose_dataset: Dataset, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The inversion term is only computed by phases that weigh it."""
+    calls = []
+    real = loss_module.inversion_error
+    monkeypatch.setattr(loss_module, "inversion_error",
+                        lambda *args: calls.append(1) or real(*args))
+    train_model("nink", pose_dataset, preset="fast", seed=0, max_epochs=1, input_weight=0.0)
+    assert not calls
+    train_model("nink", pose_dataset, preset="fast", seed=0, max_epochs=1)
+    assert calls
