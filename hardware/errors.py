@@ -65,7 +65,8 @@ class ModelArtifactError(ConsoleError, ValueError):
 
 
 class TrainingDivergedError(ConsoleError, RuntimeError):
-    """A model's training loss became NaN or inf (usually a learning rate too large)."""
+    """A model's training loss, validation loss or weights became NaN or inf (usually a
+    learning rate too large)."""
 
 
 class UnreachableTargetError(ConsoleError, ValueError):

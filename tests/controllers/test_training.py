@@ -214,8 +214,8 @@ def test_bad_configuration_is_refused(pose_dataset: Dataset) -> None:
 
 def test_a_diverging_run_says_so(pose_dataset: Dataset) -> None:
     """A learning rate far too large ends in NaN; the error names the epoch and the cure
-    instead of surfacing later as NaN weights, also when the loss was still finite before
-    the one update that broke the weights (one batch, one epoch)."""
+    instead of surfacing later in the evaluation, also when the only update (one batch, one
+    epoch) broke the model after a finite training loss."""
     with pytest.raises(TrainingDivergedError, match=r"joint phase, epoch \d+ of 5 diverged.*"
                        r"lower the learning rate \(now 1e\+06\)"):
         train_model("nink", pose_dataset, preset="fast", seed=0, lr=1e6, max_epochs=5,
