@@ -4,10 +4,10 @@ Everything is cached under the data directory (``datasets/default``, ``models/de
 and recorded in the store, so a later start finds the rows and returns at once; a store that
 was deleted is rebuilt from the cached folders without collecting or training again. The
 preset ``paper`` uses the paper's protocol (2,586 samples), ``small`` a short one (a quick
-first look); ``off`` skips it. Both train with the ``fast`` preset: 11 to 14x quicker than
-the ``paper`` training preset, with a held-out error as low in x and y but about 7 % higher
-in theta (docs/models.md); train with ``paper`` through the API or ``catheter train`` to
-reproduce the paper's protocol.
+first look); ``off`` skips it. Both train with the ``fast`` preset: about 8x quicker than
+the ``paper`` training preset, at a held-out error 8 to 21 % higher (mean of five seeds,
+docs/models.md); train with ``paper`` through the API or ``catheter train`` to reproduce
+the paper's protocol.
 
 Besides the active full-state model per kind, it trains the variants the experiments need
 (Exp 1 plans on x, y only: ``default-<kind>-xy``), inactive, so that a first start can run
@@ -54,7 +54,6 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
         return
     report = progress or (lambda step, done, total: None)
     dataset_row = _default_dataset(settings, session, registry, toolkit, report)
-    preset = TRAINING_PRESET
     full = tuple(dataset_row.state_columns)
     needed = dict.fromkeys(tuple(spec.state_columns) for spec in toolkit.experiments.values())
     for columns in (full, *(c for c in needed if c != full)):
@@ -62,7 +61,7 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
             if any(tuple(m.state_columns) == columns for m in registry.list_models(kind)):
                 continue
             try:
-                _default_model(kind, None if columns == full else columns, dataset_row, preset,
+                _default_model(kind, None if columns == full else columns, dataset_row,
                                registry, toolkit, report)
             except (ConfigError, DatasetError) as e:
                 log.error("no default %s model on %s: %s", kind, ", ".join(columns), e)
@@ -96,9 +95,9 @@ def _default_dataset(settings: Settings, session: RigSession, registry: ModelReg
 
 
 def _default_model(kind: str, state_columns: tuple[str, ...] | None, dataset_row: DatasetRow,
-                   preset: str, registry: ModelRegistry, toolkit: Any,
-                   report: BootstrapProgress) -> None:
+                   registry: ModelRegistry, toolkit: Any, report: BootstrapProgress) -> None:
     """Register (cached) or train one default model; only the full-state one is active."""
+    preset = TRAINING_PRESET
     suffix = states_suffix(state_columns)
     name = f"default-{kind}{suffix}"
     activate = state_columns is None

@@ -250,8 +250,6 @@ def _train(
         return (lambda idx: r_step_terms(net, data.batch(idx), config.input_state, with_inverse),
                 lambda: r_step_terms(net, val_batch, config.input_state, with_inverse), input_w)
 
-    decoders = [p for name, p in net.named_parameters()
-                if name.startswith(("state_decoder", "input_decoder"))]
     if config.schedule == "joint":
         best_epoch = run_phase("joint", list(net.parameters()), config.max_epochs,
                                *r_step(config.input_weight))
@@ -264,8 +262,12 @@ def _train(
                                *r_step(0.0 if waits else config.input_weight))
     if config.decoder_epochs:
         # Decoders only, on the frozen lifting: the rolled-out z are computed once.
-        for name, p in net.named_parameters():
-            p.requires_grad_(name.startswith(("state_decoder", "input_decoder")))
+        decoders = [p for name, p in net.named_parameters()
+                    if name.startswith(("state_decoder", "input_decoder"))]
+        for p in net.parameters():
+            p.requires_grad_(False)
+        for p in decoders:
+            p.requires_grad_(True)
         with torch.no_grad():
             z_train = recorded_rollout(net, data.batch())
             z_val = recorded_rollout(net, val_batch) if val_batch is not None else None
