@@ -121,6 +121,13 @@ class Dataset:
         return self._block(self.state_columns)
 
     @property
+    def rig_provenance(self) -> dict[str, Any]:
+        """The rig the samples were recorded on (``manifest["rig"]``: backend, bench seed,
+        plant-config hash, ...); empty for imported data."""
+        rig = self.manifest.get("rig")
+        return dict(rig) if isinstance(rig, dict) else {}
+
+    @property
     def n_samples(self) -> int:
         return self.table.shape[0]
 

@@ -32,8 +32,8 @@ def run(args: argparse.Namespace) -> int:
     protocol = CollectionProtocol(trial_sizes=sizes)
     config = rig_config_from_args(args)
     started = time.perf_counter()
-    with open_session(config) as session, tqdm(total=protocol.n_samples, unit="sample",
-                                               desc="collecting") as bar:
+    with open_session(config) as session, session.claim("catheter collect"), \
+            tqdm(total=protocol.n_samples, unit="sample", desc="collecting") as bar:
         def progress(done: int, total: int) -> None:
             bar.update(done - bar.n)
 
@@ -50,12 +50,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def rig_config_from_args(args: argparse.Namespace) -> RigConfig:
+def rig_config_from_args(args: argparse.Namespace, bench_seed: int | None = None) -> RigConfig:
+    """The rig of the command line; `bench_seed` (default ``args.seed``) seeds the bench."""
+    seed = args.seed if bench_seed is None else bench_seed
     if args.serial_port:
         camera = int(args.camera) if args.camera and args.camera.isdigit() else args.camera
         return RigConfig(backend="serial", serial_port=args.serial_port, camera_source=camera,
-                         calibration_path=args.calibration, seed=args.seed)
-    return RigConfig(plant_config_path=args.plant_config, seed=args.seed)
+                         calibration_path=args.calibration, seed=seed)
+    return RigConfig(plant_config_path=args.plant_config, seed=seed)
 
 
 def _print_summary(dataset, folder: Path, elapsed_s: float) -> None:

@@ -25,13 +25,22 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="fast", help="training preset for NINK and LINK")
     parser.add_argument("--out", type=Path, default=None, help="report folder "
                         "(default data/experiments/<exp>)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of targets, starts, training")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the targets, the starts and the training")
+    parser.add_argument("--bench-seed", type=int, default=None,
+                        help="seed of the simulated bench (the catheter's fabrication); "
+                             "default: the dataset's, and any other is refused")
     parser.add_argument("--steps", type=int, default=40, help="control steps per plan (2 Hz)")
     parser.add_argument("--targets", type=int, default=6, help="Exp 1: number of targets")
     parser.add_argument("--attempts", type=int, default=8, help="Exp 2: attempts per target")
     parser.add_argument("--imaging", default="0",
                         help="imaging budgets, comma-separated (Exp 1: one table each; "
                              "Exp 2: the first is used)")
+    parser.add_argument("--error-budget", action="store_true",
+                        help="Exp 1: split each attempt's error into planning, steady-state "
+                             "map, path, creep and tracking (budget.md)")
+    parser.add_argument("--hold-s", type=float, default=60.0,
+                        help="error budget: how long the final pressures are held (s)")
     parser.add_argument("--plant-config", type=Path, default=None,
                         help="plant-config JSON for the simulated bench")
     parser.add_argument("--serial-port", default=None, help="run on the real rig")
@@ -42,7 +51,15 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from controllers.control import METHOD_KINDS, METHODS, build_controller
-    from controllers.experiments import Exp1Config, Exp2Config, run_exp1, run_exp2
+    from controllers.experiments import (
+        Exp1Config,
+        Exp2Config,
+        check_same_rig,
+        dataset_bench_seed,
+        run_error_budget,
+        run_exp1,
+        run_exp2,
+    )
     from controllers.training import train_model
     from hardware.dataset import Dataset
     from hardware.errors import ConfigError
@@ -54,10 +71,15 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"unknown methods {unknown}; choose from {sorted(METHOD_KINDS)}")
     budgets = tuple(int(b) for b in args.imaging.split(",") if b.strip())
     out = args.out or Path("data/experiments") / args.which
+    if args.error_budget and args.which != "exp1":
+        raise ConfigError("--error-budget belongs to Exp 1")
     dataset = Dataset.load(args.dataset)
     columns = ("x_mm", "y_mm") if args.which == "exp1" else None
     owner = f"experiment {args.which}"
-    with open_session(rig_config_from_args(args)) as session, session.claim(owner):
+    recorded_seed = dataset_bench_seed(dataset)
+    bench_seed = args.bench_seed if args.bench_seed is not None else recorded_seed
+    with open_session(rig_config_from_args(args, bench_seed)) as session, session.claim(owner):
+        check_same_rig(dataset, session.provenance(), f"dataset {args.dataset}")
         controllers = {}
         for method in methods:
             model, report = train_model(METHOD_KINDS[method], dataset, preset=args.preset,
@@ -72,10 +94,21 @@ def run(args: argparse.Namespace) -> int:
             print(f"{item.method} target {item.target_id} attempt {item.attempt} "
                   f"(k={item.imaging_budget}, {item.status}): {r.error_mm:.2f} mm{angle}")
 
+        def show_budget(entry) -> None:
+            parts = ", ".join(f"{p} {entry.magnitude(p):.2f}" for p in entry.parts
+                              if entry.parts[p] is not None)
+            print(f"{entry.method} target {entry.target_id} (k={entry.imaging_budget}, "
+                  f"{entry.status}): {entry.error_mm:.2f} mm = {parts}; residual "
+                  f"{float(abs(entry.residual).max()):.2f}")
+
         if args.which == "exp1":
             config = Exp1Config(n_targets=args.targets, seed=args.seed, steps=args.steps,
                                 imaging_budgets=budgets)
-            outcome = run_exp1(session, controllers, out, config, progress=show)
+            if args.error_budget:
+                outcome = run_error_budget(session, controllers, out, config, args.hold_s,
+                                           progress=show_budget)
+            else:
+                outcome = run_exp1(session, controllers, out, config, progress=show)
         else:
             config = Exp2Config(attempts=args.attempts, seed=args.seed, steps=args.steps,
                                 imaging_budget=budgets[0])
