@@ -10,6 +10,9 @@ from controllers.control.controller import (
 from controllers.control.dls import DLSController, dls_step
 from controllers.control.mpc_controller import MPCController
 from controllers.control.planner import (
+    DEFAULT_APPROACH,
+    NO_APPROACH,
+    Approach,
     TrialCancelledError,
     TrialResult,
     TrialSample,
@@ -22,12 +25,15 @@ from controllers.control.target import Target
 from controllers.control.workspace import Location, Workspace
 
 __all__ = [
+    "DEFAULT_APPROACH",
     "METHODS",
     "METHOD_KINDS",
     "Controller",
     "DLSController",
+    "Approach",
     "Location",
     "MPCController",
+    "NO_APPROACH",
     "Plan",
     "StableDetector",
     "Target",

@@ -37,12 +37,14 @@ class MPCController(Controller):
 
     def simulate(self, x0: np.ndarray, pressures_kpa: np.ndarray,
                  u_start_kpa: np.ndarray) -> np.ndarray:
-        return self.model.predict(x0, pressures_kpa)
+        return self.model.predict(x0, pressures_kpa, u_before=u_start_kpa)
 
     def plan(self, x0: np.ndarray, target: Target, steps: int, *,
              u_prev_kpa: np.ndarray | None = None) -> Plan:
         x0 = np.asarray(x0, dtype=float).reshape(self.n_state)
-        x_des = self.workspace(x0).check(target)
-        result = self.mpc(x0).plan(x0, x_des, steps, u_prev_kpa)
+        workspace = self.workspace(x0)
+        x_des = workspace.check(target)
+        u_des = workspace.locate(target.position_mm).pressures_kpa
+        result = self.mpc(x0).plan(x0, x_des, steps, u_prev_kpa, u_des)
         return Plan(result.pressures_kpa, result.predicted_states,
                     [r.as_dict() for r in result.log], result.clipped_steps)

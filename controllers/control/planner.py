@@ -14,8 +14,11 @@ A trial (units: mm, deg, kPa, s on the session's clock):
    with an output disturbance; beyond the paper). A re-plan that merely restarted from y
    would keep a model's gain error: a lifted linear model settles where the pressure alone
    says, and restarting it from a lagging measurement makes it overdrive, not converge;
-4. optionally the linear stage then moves by ``stage_offset_mm`` (Exp 2's dx = x_w - x_d);
-5. the tip is watched until a :class:`StableDetector` declares it stable; those images only
+4. optionally (``approach``) the last planned pressure is approached once more by a
+   decaying dither around it, which leaves the catheter on its central hysteresis curve
+   whatever path the plan took (beyond the paper; docs/control.md);
+5. optionally the linear stage then moves by ``stage_offset_mm`` (Exp 2's dx = x_w - x_d);
+6. the tip is watched until a :class:`StableDetector` declares it stable; those images only
    judge stillness and never feed the controller. The last one is the final pose.
 
 The trial assumes the stage sits where the model's training data were recorded, so the
@@ -34,7 +37,9 @@ import numpy as np
 from controllers.control.controller import Controller, Plan
 from controllers.control.stable import StableDetector
 from controllers.control.target import Target
+from hardware.collect import decaying_dither
 from hardware.errors import ConfigError, ConsoleError, UnreachableTargetError
+from hardware.limits import SafetyLimits
 from hardware.pose import Pose
 
 if TYPE_CHECKING:
@@ -54,11 +59,52 @@ class _Cancel(Protocol):
 
 
 @dataclass(frozen=True)
+class Approach:
+    """How the final planned pressure is reached after the plan: a decaying dither.
+
+    ``dither_kpa`` 0 applies nothing (the paper's open loop); otherwise ``swings`` more
+    control periods alternate around the final pressure with amplitudes falling linearly
+    from ``dither_kpa`` to 0, each step kept inside the rate window and the safety box.
+    """
+
+    dither_kpa: float = 0.0
+    swings: int = 6
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.dither_kpa) or self.dither_kpa < 0 or self.swings < 1:
+            raise ConfigError(f"an approach needs dither_kpa >= 0 and swings >= 1, got "
+                              f"{self.dither_kpa} and {self.swings}")
+
+    @property
+    def active(self) -> bool:
+        return self.dither_kpa > 0
+
+    def pressures(self, final_kpa: np.ndarray, limits: SafetyLimits,
+                  period_s: float) -> np.ndarray:
+        """(swings, m) commands ending at `final_kpa`; empty when inactive."""
+        if not self.active:
+            return np.empty((0, np.size(final_kpa)))
+        rows = decaying_dither(final_kpa, self.dither_kpa, self.swings,
+                               limits.min_pressure_kpa, limits.max_pressure_kpa)
+        step = limits.max_pressure_rate_kpa_s * period_s
+        previous = np.asarray(final_kpa, dtype=float)
+        for i, row in enumerate(rows):
+            rows[i] = previous = np.clip(row, previous - step, previous + step)
+        rows[-1] = final_kpa
+        return rows
+
+
+NO_APPROACH = Approach()
+DEFAULT_APPROACH = NO_APPROACH
+"""The approach every trial uses unless told otherwise (docs/control.md says why)."""
+
+
+@dataclass(frozen=True)
 class TrialSample:
     """One control period (or settle check) of a trial, as the live view and records see it."""
 
     time_s: float
-    phase: str                              # "initial", "move", "image", "stage", "settle"
+    phase: str            # "initial", "move", "image", "approach", "stage", "settle"
     p_cmd_kpa: tuple[float, ...] | None
     p_meas_kpa: tuple[float, ...]
     stage_mm: float
@@ -105,6 +151,7 @@ def run_open_loop_trial(
     cancel: _Cancel | None = None,
     detector: StableDetector | None = None,
     max_settle_s: float = DEFAULT_MAX_SETTLE_S,
+    approach: Approach = DEFAULT_APPROACH,
 ) -> TrialResult:
     """Run one attempt of Algorithm 1 through `session` (which the caller has claimed).
 
@@ -164,6 +211,12 @@ def run_open_loop_trial(
         applied.append(u_prev)
         session.wait_s(period)
         record("move", u_prev, current.predicted_states[k - offset + 1], None)
+    final_kpa = u_prev
+    for u in approach.pressures(final_kpa, limits, period):
+        check_cancel()
+        session.set_pressures_kpa(u)
+        session.wait_s(period)
+        record("approach", u, None, None)
     if stage_offset_mm:
         session.move_stage_mm(session.stage_mm() + float(stage_offset_mm))
         while session.stage_moving():

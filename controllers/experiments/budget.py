@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controllers.control import Controller, Target
+from controllers.control import DEFAULT_APPROACH, Approach, Controller, Target
 from controllers.experiments.common import Attempt, attempt, settle
 from controllers.experiments.exp1 import Exp1Config, draw_targets
 from controllers.metrics_tables import format_table1, table1_row
@@ -115,11 +115,12 @@ class BudgetEntry:
 
 
 def _applied_pressures(a: Attempt) -> np.ndarray:
-    return np.array([s.p_cmd_kpa for s in a.result.samples if s.phase == "move"], dtype=float)
+    return np.array([s.p_cmd_kpa for s in a.result.samples if s.phase in ("move", "approach")],
+                    dtype=float)
 
 
 def _motion_end_s(a: Attempt) -> float:
-    return max(s.time_s for s in a.result.samples if s.phase in ("move", "stage"))
+    return max(s.time_s for s in a.result.samples if s.phase in ("move", "approach", "stage"))
 
 
 def _hold_until(session: RigSession, until_s: float) -> None:
@@ -141,7 +142,8 @@ def _held_from_rest(session: RigSession, pressures: np.ndarray, hold_s: float) -
 
 def measure_budget(session: RigSession, controller: Controller, target: Target, steps: int,
                    *, target_id: int, imaging_budget: int = 0,
-                   hold_s: float = DEFAULT_HOLD_S) -> BudgetEntry:
+                   hold_s: float = DEFAULT_HOLD_S,
+                   approach: Approach = DEFAULT_APPROACH) -> BudgetEntry:
     """Run one Exp 1 attempt from rest and the runs that split its error (module docstring).
 
     The caller has claimed the session. Leaves the rig at rest.
@@ -152,7 +154,7 @@ def measure_budget(session: RigSession, controller: Controller, target: Target, 
     period = session.config.control_period_s
     settle(session, np.zeros(session.n_inputs))
     a = attempt(session, controller, target, steps, experiment="exp1", target_id=target_id,
-                index=1, imaging_budget=imaging_budget)
+                index=1, imaging_budget=imaging_budget, approach=approach)
     tracked_final = a.result.final_pose
     true_final = true_tip_pose(session)
     _hold_until(session, _motion_end_s(a) + hold_s)
@@ -217,7 +219,8 @@ def run_error_budget(session: RigSession, controllers: Mapping[str, Controller],
         for controller in controllers.values():
             for i, target in enumerate(outcome.targets, start=1):
                 entry = measure_budget(session, controller, target, config.steps,
-                                       target_id=i, imaging_budget=budget, hold_s=hold_s)
+                                       target_id=i, imaging_budget=budget, hold_s=hold_s,
+                                       approach=config.approach)
                 with records.open("a", encoding="utf-8") as f:
                     f.write(json.dumps(entry.record()) + "\n")
                 outcome.entries.append(entry)

@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from controllers.control import (
+    DEFAULT_APPROACH,
+    Approach,
     Controller,
     StableDetector,
     Target,
@@ -106,7 +108,8 @@ def settle(session: RigSession, pressures_kpa: Sequence[float],
 def attempt(session: RigSession, controller: Controller, target: Target, steps: int, *,
             experiment: str, target_id: int, index: int, imaging_budget: int,
             stage_offset_mm: float | None = None,
-            on_sample: Callable | None = None) -> Attempt:
+            on_sample: Callable | None = None,
+            approach: Approach = DEFAULT_APPROACH) -> Attempt:
     """Run one trial; a target outside the model's workspace is aimed at its nearest point.
 
     The refusal is the planner's contract; an experiment still owes the method a number, so
@@ -115,14 +118,14 @@ def attempt(session: RigSession, controller: Controller, target: Target, steps: 
     aim, status = target, "ok"
     try:
         result = run_open_loop_trial(session, controller, aim, steps, imaging_budget,
-                                     stage_offset_mm, on_sample=on_sample)
+                                     stage_offset_mm, on_sample=on_sample, approach=approach)
     except UnreachableTargetError as e:
         aim = Target(e.nearest[0], e.nearest[1], target.theta_deg)
         status = "retargeted"
         log.info("%s: target %d outside the workspace; aiming at %s", controller.method,
                  target_id, e.nearest)
         result = run_open_loop_trial(session, controller, aim, steps, imaging_budget,
-                                     stage_offset_mm, on_sample=on_sample)
+                                     stage_offset_mm, on_sample=on_sample, approach=approach)
     return Attempt(experiment, controller.method, target_id, index, target, imaging_budget,
                    status, scored_against(result, target), aim)
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controllers.control import Controller, Target
+from controllers.control import DEFAULT_APPROACH, Approach, Controller, Target
 from controllers.experiments.common import (
     Attempt,
     AttemptStart,
@@ -51,6 +51,7 @@ class Exp1Config:
     steps: int = 40
     imaging_budgets: tuple[int, ...] = (0,)
     target_pressure_kpa: tuple[float, float] = (5.0, 55.0)
+    approach: Approach = DEFAULT_APPROACH
 
     def __post_init__(self) -> None:
         if self.n_targets < 1 or self.steps < 1 or not self.imaging_budgets:
@@ -102,7 +103,8 @@ def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir
                                      config.steps)
                 item = attempt(session, controller, target, config.steps, experiment="exp1",
                                target_id=i, index=1, imaging_budget=budget,
-                               on_sample=sample_callback(on_sample, begun))
+                               on_sample=sample_callback(on_sample, begun),
+                               approach=config.approach)
                 writer.write(item)
                 outcome.attempts.append(item)
                 if progress is not None:

@@ -20,7 +20,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controllers.control import Controller, Target, run_open_loop_trial
+from controllers.control import (
+    DEFAULT_APPROACH,
+    Approach,
+    Controller,
+    Target,
+    run_open_loop_trial,
+)
 from controllers.experiments.common import (
     Attempt,
     AttemptStart,
@@ -56,6 +62,7 @@ class Exp2Config:
     imaging_budget: int = 0
     start_pressure_kpa: tuple[float, float] = (0.0, 30.0)
     target_ids: tuple[int, ...] | None = None
+    approach: Approach = DEFAULT_APPROACH
 
     def __post_init__(self) -> None:
         if self.attempts < 1 or self.steps < 1:
@@ -123,7 +130,8 @@ def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir
                                      config.imaging_budget, config.steps, offset_mm)
                 result = run_open_loop_trial(session, controller, aim, config.steps,
                                              config.imaging_budget, offset_mm,
-                                             on_sample=sample_callback(on_sample, begun))
+                                             on_sample=sample_callback(on_sample, begun),
+                                             approach=config.approach)
                 item = Attempt("exp2", method, spec.id, j, target, config.imaging_budget,
                                "retargeted" if moved else "ok", scored_against(result, target),
                                aim, {"stage_offset_mm": offset_mm,

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.models.delay import DelayEmbedded, is_delay_manifest
 from controllers.models.linear import LinearStateSpace
 from controllers.models.monomial import MonomialKoopman
 from controllers.models.pcc import PCCModel
@@ -97,14 +98,23 @@ def load_model(folder: str | Path, expect_kind: str | None = None) -> Any:
         raise ModelArtifactError(f"{weights} does not match the sha256 in its manifest: "
                                  "the file is corrupt or was changed after saving")
     try:
-        model = _load_neural(manifest, weights) if kind in NEURAL_KINDS else \
-            _load_arrays(manifest, weights)
+        model = _rebuild(manifest, weights)
         _check_dims(model, manifest)
     except ModelArtifactError:
         raise
     except (ConsoleError, KeyError, ValueError, RuntimeError, TypeError, OSError) as e:
         raise ModelArtifactError(f"{folder}: cannot rebuild the {kind} model: {e}") from e
     return model
+
+
+def _rebuild(manifest: dict[str, Any], weights: Path) -> Any:
+    """The model a manifest describes; a delay-embedded one wraps the inner model it holds."""
+    if is_delay_manifest(manifest):
+        inner = _rebuild(manifest["lifting"]["inner"], weights)
+        return DelayEmbedded.from_manifest(manifest, inner)
+    if manifest["kind"] in NEURAL_KINDS:
+        return _load_neural(manifest, weights)
+    return _load_arrays(manifest, weights)
 
 
 def _load_neural(manifest: dict[str, Any], weights: Path) -> Any:

@@ -212,24 +212,33 @@ class LiftedLinearModel(ABC):
     def manifest(self) -> dict[str, Any]:
         """JSON-serialisable description: kind, dims, lifting details, provenance, metrics."""
 
-    def predict(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+    def lift_held(self, x: np.ndarray, u_held: np.ndarray | None = None) -> np.ndarray:
+        """Lift a state the catheter has rested at under the input `u_held` (kPa; None:
+        vented). Only a model with memory (delay coordinates) looks at `u_held`."""
+        return self.lift(x)
+
+    def predict(self, x0: np.ndarray, U: np.ndarray,
+                u_before: np.ndarray | None = None) -> np.ndarray:
         """Open-loop rollout in the lifted space: x0 (n,), U (K, m) -> X (K+1, n).
 
-        x0 is encoded once; each step's input is encoded with the decoded predicted state,
-        as the MPC does (eq. 13 of the paper).
+        x0 is encoded once (as a state held under `u_before`, see :meth:`lift_held`); each
+        step's input is encoded with the decoded predicted state, as the MPC does (eq. 13).
         """
         x0 = as_features(np.ravel(x0), self.n_state, "x0")
         U = as_features(np.atleast_2d(U), self.n_input, "U")
-        return self.rollout(x0[None, :], U[None, :, :])[0]
+        before = None if u_before is None else np.ravel(u_before)[None, :]
+        return self.rollout(x0[None, :], U[None, :, :], before)[0]
 
-    def rollout(self, X0: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """Batched :meth:`predict`: X0 (B, n), U (B, K, m) -> X (B, K+1, n).
+    def rollout(self, X0: np.ndarray, U: np.ndarray,
+                u_before: np.ndarray | None = None) -> np.ndarray:
+        """Batched :meth:`predict`: X0 (B, n), U (B, K, m), u_before (B, m) or None
+        -> X (B, K+1, n).
 
         Evaluation runs every R-step window of a trial at once through this.
         """
         X0, U = rollout_arrays(X0, U, self.n_state, self.n_input)
         A_T, B_T = self.A.T, self.B.T
-        z = self.lift(X0)
+        z = self.lift_held(X0, u_before)
         states = [self.decode_state(z)]
         for k in range(U.shape[1]):
             z = z @ A_T + self.encode_input(states[-1], U[:, k]) @ B_T

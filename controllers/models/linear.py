@@ -27,25 +27,6 @@ from hardware.errors import ConfigError, DatasetError
 log = logging.getLogger(__name__)
 
 
-def delay_pairs(dataset: Dataset, delays: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(H, U, H_next): state histories (S, d+1, n) newest first, inputs (S, m), next histories.
-
-    Pairs start only once a trial has `delays` past samples, and never cross trials.
-    """
-    hist, inputs, hist_next = [], [], []
-    for states, u in dataset.trial_arrays():
-        rows = len(states)
-        if rows < delays + 2:
-            continue
-        lagged = np.stack([states[delays - j: rows - j] for j in range(delays + 1)], axis=1)
-        hist.append(lagged[:-1])
-        hist_next.append(lagged[1:])
-        inputs.append(u[delays: rows - 1])
-    if not hist:
-        raise DatasetError(f"no trial is long enough for {delays} delays plus one step")
-    return np.concatenate(hist), np.concatenate(inputs), np.concatenate(hist_next)
-
-
 def fit_lifted_dynamics(
     Z: np.ndarray, U: np.ndarray, Z_next: np.ndarray, ridge: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -63,17 +44,17 @@ def fit_lifted_dynamics(
 class EDMDModel(FittedDims, LiftedLinearModel):
     """A lifted linear model with a fixed (not learned) lifting and a linear readout C.
 
-    Subclasses say how a state history lifts (``_lift_history``) and what C is. Fitted
-    attributes end in ``_``; using the model before :meth:`fit` raises NotFittedError.
+    Subclasses say how a state lifts (``_lift_states``) and what C is. Fitted attributes
+    end in ``_``; using the model before :meth:`fit` raises NotFittedError. Memory (delay
+    coordinates) comes from controllers.models.delay, around the model.
     """
 
     input_is_linear: ClassVar[bool] = True
     _fitted_attr: ClassVar[str] = "A_"
 
-    def __init__(self, *, delays: int = 0, ridge: float = 0.0) -> None:
-        if delays < 0 or ridge < 0:
-            raise ConfigError(f"delays and ridge must be >= 0, got {delays} and {ridge}")
-        self.delays = int(delays)
+    def __init__(self, *, ridge: float = 0.0) -> None:
+        if ridge < 0:
+            raise ConfigError(f"ridge must be >= 0, got {ridge}")
         self.ridge = float(ridge)
         self.provenance: dict[str, Any] = {}
 
@@ -83,8 +64,8 @@ class EDMDModel(FittedDims, LiftedLinearModel):
         """Fit whatever the lifting needs from the training states (e.g. a scaler)."""
 
     @abstractmethod
-    def _lift_history(self, H: np.ndarray) -> np.ndarray:
-        """H (.., d+1, n) newest first -> z (.., N)."""
+    def _lift_states(self, X: np.ndarray) -> np.ndarray:
+        """X (.., n) -> z (.., N)."""
 
     @abstractmethod
     def _constant_index(self) -> int:
@@ -109,10 +90,12 @@ class EDMDModel(FittedDims, LiftedLinearModel):
     # ------------------------------------------------------------------ fitting
     def fit(self, dataset: Dataset) -> EDMDModel:
         """Least-squares fit on every within-trial snapshot pair; returns self."""
-        H, U, H_next = delay_pairs(dataset, self.delays)
+        X, U, X_next = dataset.snapshot_pairs()
+        if len(X) == 0:
+            raise DatasetError("no trial has the two samples a snapshot pair needs")
         self._dims_from_dataset(dataset)
         self._fit_lifting(dataset.states)
-        Z, Z_next = self._lift_history(H), self._lift_history(H_next)
+        Z, Z_next = self._lift_states(X), self._lift_states(X_next)
         # Scale the inputs for conditioning only; B is mapped back to kPa exactly.
         u_scale = np.where(np.abs(U).max(axis=0) > 0, np.abs(U).max(axis=0), 1.0)
         self.A_, B_scaled = fit_lifted_dynamics(Z, U / u_scale, Z_next, self.ridge)
@@ -151,10 +134,7 @@ class EDMDModel(FittedDims, LiftedLinearModel):
         return self.C_
 
     def lift(self, x: np.ndarray) -> np.ndarray:
-        """Lift a state at rest: every delayed state equals x (what the MPC knows)."""
-        x = as_features(x, self.n_state, "x")
-        H = np.repeat(x[..., None, :], self.delays + 1, axis=-2)
-        return self._lift_history(H)
+        return self._lift_states(as_features(x, self.n_state, "x"))
 
     def decode_state(self, z: np.ndarray) -> np.ndarray:
         return as_features(z, self.n_lift, "z") @ self.C_.T
@@ -173,8 +153,7 @@ class EDMDModel(FittedDims, LiftedLinearModel):
     @property
     def manifest(self) -> dict[str, Any]:
         self._check_fitted()
-        return model_manifest(self, {"delays": self.delays, "ridge": self.ridge,
-                                     **self.lifting_details()})
+        return model_manifest(self, {"ridge": self.ridge, **self.lifting_details()})
 
     # ------------------------------------------------------------------ persistence
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -198,7 +177,7 @@ class EDMDModel(FittedDims, LiftedLinearModel):
     @classmethod
     def init_kwargs(cls, lifting: dict[str, Any]) -> dict[str, Any]:
         """Constructor arguments recorded in the manifest's lifting section."""
-        return {"delays": int(lifting["delays"]), "ridge": float(lifting["ridge"])}
+        return {"ridge": float(lifting["ridge"])}
 
 
 class LinearStateSpace(EDMDModel):
@@ -210,19 +189,11 @@ class LinearStateSpace(EDMDModel):
 
     kind: ClassVar[str] = "ssm"
 
-    def __init__(self, *, ridge: float = 0.0) -> None:
-        super().__init__(delays=0, ridge=ridge)
-
-    @classmethod
-    def init_kwargs(cls, lifting: dict[str, Any]) -> dict[str, Any]:
-        return {"ridge": float(lifting["ridge"])}
-
     def _fit_lifting(self, states: np.ndarray) -> None:
         return None
 
-    def _lift_history(self, H: np.ndarray) -> np.ndarray:
-        x = H[..., 0, :]
-        return np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
+    def _lift_states(self, X: np.ndarray) -> np.ndarray:
+        return np.concatenate([X, np.ones(X.shape[:-1] + (1,))], axis=-1)
 
     def _constant_index(self) -> int:
         return self.n_state_

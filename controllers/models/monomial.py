@@ -1,14 +1,14 @@
 """MBKM: the Koopman model of Bruder et al. (2020) on a monomial basis, fitted by EDMD.
 
-The state (and, with ``delays`` > 0, the previous ``delays`` states) is scaled onto
-[-1, 1] with the training data's box, then lifted to every monomial up to total degree
-``degree``. The input enters linearly. No torch here: the MPC can run MBKM without it.
+The state is scaled onto [-1, 1] with the training data's box, then lifted to every
+monomial up to total degree ``degree``. The input enters linearly. No torch here: the MPC
+can run MBKM without it. (Delay coordinates, as Bruder et al. use, wrap the model:
+controllers.models.delay.)
 
 Exponent order (fixed; tests pin it): by total degree 0, 1, ..., degree; within one degree,
 the order of ``itertools.combinations_with_replacement(range(n_vars), d)``, the same as
 scikit-learn's ``PolynomialFeatures``. For variables (a, b) and degree 2 that is
-1, a, b, a^2, a b, b^2. Variables are ordered newest state first: x[k] (n entries), then
-x[k-1], ... So the constant is coordinate 0 and x[k] are coordinates 1..n.
+1, a, b, a^2, a b, b^2. So the constant is coordinate 0 and x are coordinates 1..n.
 """
 
 from __future__ import annotations
@@ -54,15 +54,14 @@ def evaluate_monomials(v: np.ndarray, exponents: np.ndarray) -> np.ndarray:
 
 
 class MonomialKoopman(EDMDModel):
-    """MBKM: monomials of the scaled state (with optional delays) up to ``degree``."""
+    """MBKM: monomials of the scaled state up to ``degree``."""
 
     kind: ClassVar[str] = "mbkm"
 
-    def __init__(self, *, degree: int = DEFAULT_DEGREE, delays: int = 0,
-                 ridge: float = 0.0) -> None:
+    def __init__(self, *, degree: int = DEFAULT_DEGREE, ridge: float = 0.0) -> None:
         if degree < 1:
             raise ConfigError(f"monomial degree must be >= 1, got {degree}")
-        super().__init__(delays=delays, ridge=ridge)
+        super().__init__(ridge=ridge)
         self.degree = int(degree)
 
     @classmethod
@@ -71,12 +70,10 @@ class MonomialKoopman(EDMDModel):
 
     def _fit_lifting(self, states: np.ndarray) -> None:
         self.scaler_ = BoxScaler.fit(states)
-        self.exponents_ = monomial_exponents(self.n_state_ * (self.delays + 1), self.degree)
+        self.exponents_ = monomial_exponents(self.n_state_, self.degree)
 
-    def _lift_history(self, H: np.ndarray) -> np.ndarray:
-        scaled = self.scaler_.transform(H)
-        flat = scaled.reshape(scaled.shape[:-2] + (-1,))
-        return evaluate_monomials(flat, self.exponents_)
+    def _lift_states(self, X: np.ndarray) -> np.ndarray:
+        return evaluate_monomials(self.scaler_.transform(X), self.exponents_)
 
     def _constant_index(self) -> int:
         return 0
@@ -89,11 +86,7 @@ class MonomialKoopman(EDMDModel):
         return C
 
     def variable_names(self) -> list[str]:
-        names = []
-        for lag in range(self.delays + 1):
-            suffix = "[k]" if lag == 0 else f"[k-{lag}]"
-            names += [f"{c}{suffix}" for c in self.state_columns_]
-        return names
+        return list(self.state_columns_)
 
     def lifting_details(self) -> dict[str, Any]:
         return {

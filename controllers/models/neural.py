@@ -66,18 +66,26 @@ class KoopmanNet(nn.Module):
         n_lift: int = DEFAULT_N_LIFT,
         state_hidden: Sequence[int] = DEFAULT_STATE_HIDDEN,
         input_hidden: Sequence[int] = DEFAULT_INPUT_HIDDEN,
+        input_state_dims: int | None = None,
     ) -> None:
+        """`input_state_dims`: how many leading state coordinates the input networks see
+        (all by default; a delay-embedded state lets them see the current pose only)."""
         super().__init__()
         self.nonlinear_input = nonlinear_input
+        k = n_state if input_state_dims is None else int(input_state_dims)
+        if not 1 <= k <= n_state:
+            raise ConfigError(f"input_state_dims must lie in 1..{n_state}, got {k}")
+        self.input_state_dims = k
         self.sizes = {"n_state": n_state, "n_input": n_input, "n_lift": n_lift,
-                      "state_hidden": list(state_hidden), "input_hidden": list(input_hidden)}
+                      "state_hidden": list(state_hidden), "input_hidden": list(input_hidden),
+                      "input_state_dims": k}
         self.state_encoder = mlp([n_state, *state_hidden, n_lift])
         self.state_decoder = mlp([n_lift, *state_hidden, n_state])
         self.A = nn.Parameter(torch.empty(n_lift, n_lift))
         self.B = nn.Parameter(torch.empty(n_lift, n_input))
         if nonlinear_input:
-            self.input_encoder = mlp([n_state + n_input, *input_hidden, n_input])
-            self.input_decoder = mlp([n_state + n_input, *input_hidden, n_input])
+            self.input_encoder = mlp([k + n_input, *input_hidden, n_input])
+            self.input_decoder = mlp([k + n_input, *input_hidden, n_input])
 
     @torch.no_grad()
     def reset_parameters(self, generator: torch.Generator) -> None:
@@ -95,11 +103,13 @@ class KoopmanNet(nn.Module):
     def encode_input(self, xs: torch.Tensor, us: torch.Tensor) -> torch.Tensor:
         if not self.nonlinear_input:
             return us
+        xs = xs[..., :self.input_state_dims]
         return us + self.input_encoder(torch.cat([xs, us], dim=-1))
 
     def decode_input(self, xs: torch.Tensor, u_tilde: torch.Tensor) -> torch.Tensor:
         if not self.nonlinear_input:
             return u_tilde
+        xs = xs[..., :self.input_state_dims]
         return u_tilde + self.input_decoder(torch.cat([xs, u_tilde], dim=-1))
 
     def rollout(self, z0: torch.Tensor, u_tilde: torch.Tensor) -> torch.Tensor:
@@ -200,17 +210,22 @@ class NeuralKoopman(LiftedLinearModel):
         u = as_features(u, self.n_input, "u")
         if self.input_is_linear:
             return u
-        xs = self.state_scaler.transform(as_features(x, self.n_state, "x"))
+        xs = self._input_state(x)
         xu = _pair(xs, self.input_scaler.transform(u))
-        return xu[..., self.n_state:] + _run_layers(self._uenc, xu)
+        return xu[..., xs.shape[-1]:] + _run_layers(self._uenc, xu)
 
     def decode_input(self, x: np.ndarray, u_tilde: np.ndarray) -> np.ndarray:
         u_tilde = as_features(u_tilde, self.n_input, "u_tilde")
         if self.input_is_linear:
             return u_tilde
-        xs = self.state_scaler.transform(as_features(x, self.n_state, "x"))
+        xs = self._input_state(x)
         xu = _pair(xs, u_tilde)
-        return self.input_scaler.inverse(xu[..., self.n_state:] + _run_layers(self._udec, xu))
+        return self.input_scaler.inverse(xu[..., xs.shape[-1]:] + _run_layers(self._udec, xu))
+
+    def _input_state(self, x: np.ndarray) -> np.ndarray:
+        """The scaled state coordinates the input networks see."""
+        xs = self.state_scaler.transform(as_features(x, self.n_state, "x"))
+        return xs[..., :self.net.input_state_dims]
 
     @property
     def input_tilde_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -250,6 +265,7 @@ class NeuralKoopman(LiftedLinearModel):
             int(lifting["n_state"]), int(lifting["n_input"]),
             nonlinear_input=not cls.input_is_linear, n_lift=int(lifting["n_lift"]),
             state_hidden=lifting["state_hidden"], input_hidden=lifting["input_hidden"],
+            input_state_dims=lifting.get("input_state_dims"),
         ).to(dtype)
         net.load_state_dict({k[4:]: v for k, v in state.items() if k.startswith("net.")})
         aux = {k[4:]: v.double().numpy() for k, v in state.items() if k.startswith("aux.")}
@@ -301,6 +317,7 @@ def build_neural_model(
     n_lift: int = DEFAULT_N_LIFT,
     state_hidden: Sequence[int] = DEFAULT_STATE_HIDDEN,
     input_hidden: Sequence[int] = DEFAULT_INPUT_HIDDEN,
+    input_state_dims: int | None = None,
 ) -> NeuralKoopman:
     """A freshly initialised NINK or LINK (seeded through `generator`)."""
     if kind not in NEURAL_CLASSES:
@@ -308,6 +325,7 @@ def build_neural_model(
     cls = NEURAL_CLASSES[kind]
     net = KoopmanNet(len(state_columns), len(input_columns),
                      nonlinear_input=not cls.input_is_linear, n_lift=n_lift,
-                     state_hidden=state_hidden, input_hidden=input_hidden).to(dtype)
+                     state_hidden=state_hidden, input_hidden=input_hidden,
+                     input_state_dims=input_state_dims).to(dtype)
     net.reset_parameters(generator)
     return cls(net, state_scaler, input_scaler, state_columns, input_columns)

@@ -24,6 +24,8 @@ log = logging.getLogger(__name__)
 
 CLIP_TOL_KPA = 0.01
 """A projection onto the limits that moves a pressure by more than this counts as a clip."""
+MONOTONE_DEADBAND_KPA = 0.5
+"""A chamber this close to its target pressure may move either way in a monotone plan."""
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,7 @@ class MPCSettings:
     input_weight: float = 1e-6
     increment_weight: float = 1e-3
     rate_limited: bool = True
+    monotone: bool = False
     eps: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -60,6 +63,9 @@ class MPCSettings:
         if self.input_weight + self.increment_weight <= 0:
             raise ConfigError("MPC input_weight or increment_weight must be positive so that "
                               "the QP is strictly convex")
+        if self.monotone and not self.rate_limited:
+            raise ConfigError("a monotone MPC plan constrains the increments, which only a "
+                              "rate-limited plan has rows for")
 
 
 @dataclass
@@ -169,21 +175,26 @@ class LiftedMPC:
         return self.model.lift(X).std(axis=0), X.std(axis=0)
 
     # ----------------------------------------------------------------- one step
-    def target_term(self, x_des: np.ndarray) -> np.ndarray:
-        """The part of q fixed by the target state x_des (n,): gamma(x_des) and x_des."""
+    def target_term(self, x_des: np.ndarray, u_des: np.ndarray | None = None) -> np.ndarray:
+        """The part of q fixed by the target state x_des (n,): gamma(x_des) and x_des.
+
+        A model with memory lifts x_des as held under u_des, the pressure it holds there.
+        """
         x_des = np.asarray(x_des, dtype=float).reshape(self.model.n_state)
-        return self.qp.target_term(self.model.lift(x_des), x_des)
+        return self.qp.target_term(self.model.lift_held(x_des, u_des), x_des)
 
     def solve_step(
         self, q_target: np.ndarray, z: np.ndarray, v_prev: np.ndarray,
-        warm: np.ndarray | None,
+        warm: np.ndarray | None, direction: np.ndarray | None = None,
     ) -> SolveResult:
         """Build q, l, u for the lifted state z and the previous input, and solve."""
         q = self.qp.linear_term(q_target, z, v_prev)
-        lo, hi = self.qp.bounds(v_prev, self.low, self.high, self.max_step)
+        rows_direction = direction if self.max_step is not None else None
+        lo, hi = self.qp.bounds(v_prev, self.low, self.high, self.max_step, rows_direction)
         return self.solver.solve(q, lo, hi, warm)
 
-    def _to_pressure(self, x: np.ndarray, v: np.ndarray, u_prev: np.ndarray
+    def _to_pressure(self, x: np.ndarray, v: np.ndarray, u_prev: np.ndarray,
+                     direction: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray, bool]:
         """(pressure to apply, the u_tilde that pressure really is, clipped?) for one step.
 
@@ -196,7 +207,11 @@ class LiftedMPC:
         u = raw
         if self.settings.rate_limited:
             step = self.limits.max_pressure_rate_kpa_s * self.control_period_s
-            u = np.clip(u, u_prev - step, u_prev + step)
+            lo, hi = u_prev - step, u_prev + step
+            if direction is not None:
+                lo = np.where(direction > 0, u_prev, lo)
+                hi = np.where(direction < 0, u_prev, hi)
+            u = np.clip(u, lo, hi)
         u = np.clip(u, self.limits.min_pressure_kpa, self.limits.max_pressure_kpa)
         moved = float(np.max(np.abs(u - raw)))
         if moved == 0.0:
@@ -208,7 +223,8 @@ class LiftedMPC:
 
     # ----------------------------------------------------------------- Algorithm 1
     def plan(self, x0: np.ndarray, x_des: np.ndarray, steps: int,
-             u_prev_kpa: np.ndarray | None = None) -> MPCPlan:
+             u_prev_kpa: np.ndarray | None = None,
+             u_des_kpa: np.ndarray | None = None) -> MPCPlan:
         """Run the MPC for `steps` steps on the model's own predictions (Algorithm 1).
 
         x0 is lifted once and the prediction runs in the lifted space, z <- A z + B u_tilde,
@@ -218,7 +234,9 @@ class LiftedMPC:
         diverge in our tests.) `u_prev_kpa` is the pressure already applied (zeros:
         vented); it anchors the rate limit and the first increment. A failed or inaccurate
         solve falls back to the shifted previous plan (before any plan exists: holding the
-        previous input).
+        previous input). `u_des_kpa` is the pressure the model holds at the target: it sets
+        each chamber's direction when the settings ask for a monotone plan, and a model with
+        memory lifts the target as held under it (x0 as held under `u_prev_kpa`).
         """
         if steps < 1:
             raise ConfigError(f"a plan needs at least one step, got {steps}")
@@ -228,15 +246,16 @@ class LiftedMPC:
                   else np.asarray(u_prev_kpa, dtype=float).reshape(m))
         v_prev = (u_prev if self.model.input_is_linear
                   else np.clip(self.model.encode_input(x, u_prev), self.low, self.high))
-        q_target = self.target_term(x_des)
+        q_target = self.target_term(x_des, u_des_kpa)
+        direction = self._direction(u_prev, u_des_kpa)
         warm: np.ndarray | None = None
         pressures = np.empty((steps, m))
         states = np.empty((steps + 1, n))
         states[0] = x
         records: list[StepRecord] = []
-        z = self.model.lift(x)
+        z = self.model.lift_held(x, u_prev)
         for k in range(steps):
-            result = self.solve_step(q_target, z, v_prev, warm)
+            result = self.solve_step(q_target, z, v_prev, warm, direction)
             if result.ok:
                 V = result.x
             else:
@@ -244,7 +263,7 @@ class LiftedMPC:
                                                           self.settings.horizon)
                 log.warning("MPC step %d: solver %s after %d iterations; using the shifted "
                             "previous plan", k, result.status, result.iterations)
-            u, v, clipped = self._to_pressure(x, V[:m], u_prev)
+            u, v, clipped = self._to_pressure(x, V[:m], u_prev, direction)
             records.append(StepRecord(k, result.status, result.iterations,
                                       result.solve_time_s, not result.ok, clipped))
             pressures[k] = u
@@ -254,6 +273,16 @@ class LiftedMPC:
             u_prev, v_prev = u, v
             warm = np.concatenate([V[m:], V[-m:]])
         return MPCPlan(pressures, states, records)
+
+    def _direction(self, u_prev: np.ndarray, u_des: np.ndarray | None) -> np.ndarray | None:
+        """+1 / -1 per chamber toward u_des for a monotone plan (0 within MONOTONE_DEADBAND_KPA);
+        None when the plan is free."""
+        if not self.settings.monotone:
+            return None
+        if u_des is None:
+            raise ConfigError("a monotone plan needs the target's pressure (u_des_kpa)")
+        gap = np.asarray(u_des, dtype=float).reshape(u_prev.shape) - u_prev
+        return np.where(np.abs(gap) <= MONOTONE_DEADBAND_KPA, 0.0, np.sign(gap))
 
 
 def _inverse_square(spread: np.ndarray) -> np.ndarray:

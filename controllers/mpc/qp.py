@@ -101,12 +101,15 @@ class CondensedQP:
         low: np.ndarray,
         high: np.ndarray,
         max_step: np.ndarray | None,
+        direction: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Box rows ``low <= v_i <= high`` and, with rate rows, ``|v_i - v_{i-1}| <= max_step``.
 
         When v_prev lies outside the box (a pressure left over from an earlier command), the
         box of step i is widened to what the rate limit can reach by then, so the QP stays
         feasible and the plan walks into the box at the full rate instead of failing.
+        ``direction`` (m,) of -1, 0, +1 makes input j's increments all >= 0 (+1) or all <= 0
+        (-1): a monotone plan; 0 leaves them free.
         """
         R, m = self.horizon, self.n_input
         if not self.has_rate_rows:
@@ -117,6 +120,9 @@ class CondensedQP:
         np.maximum(high, v_prev - reach, out=hi[:R])
         lo[R:] = -max_step
         hi[R:] = max_step
+        if direction is not None:
+            lo[R:, direction > 0] = 0.0
+            hi[R:, direction < 0] = 0.0
         lo[R] += v_prev
         hi[R] += v_prev
         return lo.ravel(), hi.ravel()

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.evaluation.report import evaluate_models
+from controllers.models.delay import DelayEmbedded, embed_dataset
 from controllers.models.linear import LinearStateSpace
 from controllers.models.monomial import MonomialKoopman
 from controllers.models.pcc import PCCModel
@@ -107,7 +108,9 @@ def train_model(
         raise ConfigError(f"unknown model kind {kind!r}; choose one of {MODEL_KINDS}")
     config = resolve_config(preset, **overrides)
     preset_name = preset if isinstance(preset, str) else "custom"
-    data = dataset.with_states(state_columns) if state_columns else dataset
+    physical = dataset.with_states(state_columns) if state_columns else dataset
+    delays = config.delays if kind != "pcc" else 0  # PCC is static: no memory to give it
+    data = embed_dataset(physical, delays) if delays else physical
     fit_set, test = data.split_by_trial()
     started = time.perf_counter()
     history: list[dict[str, Any]] = []
@@ -119,15 +122,22 @@ def train_model(
             val_ids = val.trial_ids()
         else:
             train, val = fit_set, None
-        model, history, best_epoch = train_neural(kind, train, val, config, seed, progress)
+        model, history, best_epoch = train_neural(
+            kind, train, val, config, seed, progress,
+            input_state_dims=physical.n_state if delays else None)
     else:
         train = fit_set
-        model = {"mbkm": lambda: MonomialKoopman(ridge=config.ridge),
+        model = {"mbkm": lambda: MonomialKoopman(degree=config.monomial_degree,
+                                                 ridge=config.ridge),
                  "ssm": lambda: LinearStateSpace(ridge=config.ridge),
                  "pcc": PCCModel}[kind]().fit(train)
     wall = time.perf_counter() - started
     result = evaluate_models({kind: model}, test, config.horizon)
-    metrics = result.metrics_of(kind)
+    # a delay model is scored on its true histories; only the physical states are reported
+    metrics = {regime: {s: v for s, v in states.items() if s in physical.state_columns}
+               for regime, states in result.metrics_of(kind).items()}
+    if delays:
+        model = DelayEmbedded(model, delays, physical.state_columns, physical.input_columns)
     report = TrainReport(kind, preset_name, config, seed, wall, train.trial_ids(), val_ids,
                          test.trial_ids(), metrics, history, best_epoch)
     model.provenance = {

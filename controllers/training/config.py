@@ -16,7 +16,8 @@ DEFAULT_HORIZON = 20
 
 
 class TrainConfig(BaseModel):
-    """How a neural Koopman model is trained (the EDMD/SSM/PCC fits ignore all but ridge).
+    """How a model is trained (the EDMD/SSM fits use only ridge, delays and, for MBKM, the
+    monomial degree; PCC, a static model, none of them).
 
     schedule ``paper``: phase 1 trains the encoders, A, B and the state decoder on the
     lifted + decoded R-step loss, phase 2 freezes all of that and trains the decoders
@@ -50,6 +51,11 @@ class TrainConfig(BaseModel):
     input_weight: float = Field(1.0, ge=0.0, description="input-decoder inversion (NINK)")
     dtype: Literal["float32", "float64"] = "float32"
     ridge: float = Field(0.0, ge=0.0, description="ridge of the EDMD / SSM least squares")
+    delays: int = Field(0, ge=0, le=10, description="delay coordinates: the lifted models "
+                        "see x and u of the last `delays` samples too (controllers/models/"
+                        "delay.py); 0, as in the paper, gives none")
+    monomial_degree: int = Field(4, ge=1, le=6, description="MBKM's total monomial degree "
+                                 "(4 gives the paper's N = 35 on the pose)")
     torch_threads: int = Field(1, ge=1, description="intra-op threads while training: these "
                                "nets are too small to gain, and on a loaded 2-core machine 2 "
                                "threads ran 7x slower than 1 (measured)")

@@ -152,6 +152,7 @@ def train_neural(
     config: TrainConfig,
     seed: int,
     progress: ProgressCallback | None = None,
+    input_state_dims: int | None = None,
 ) -> tuple[NeuralKoopman, list[dict[str, float | str | None]], int]:
     """Train NINK or LINK; returns (model, per-epoch history, best epoch).
 
@@ -159,12 +160,13 @@ def train_neural(
     without improvement and keeps the weights of the best validation epoch; otherwise it
     runs every epoch and keeps the last weights (the paper's protocol). With ``ema_decay``
     the weights validated, copied at the best epoch and kept are the averaged ones (the
-    history's train loss stays that of the raw weights).
+    history's train loss stays that of the raw weights). ``input_state_dims`` limits what
+    NINK's input networks see to the leading state coordinates (a delay embedding's x_k).
     """
     threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
     try:
-        return _train(kind, train, val, config, seed, progress)
+        return _train(kind, train, val, config, seed, progress, input_state_dims)
     finally:
         torch.set_num_threads(threads)
 
@@ -176,6 +178,7 @@ def _train(
     config: TrainConfig,
     seed: int,
     progress: ProgressCallback | None,
+    input_state_dims: int | None,
 ) -> tuple[NeuralKoopman, list[dict[str, float | str | None]], int]:
     dtype = torch.float64 if config.dtype == "float64" else torch.float32
     generator = torch_generator(seed)
@@ -184,7 +187,8 @@ def _train(
     input_scaler = (BoxScaler.fit(train.inputs) if kind == "nink"
                     else BoxScaler.scale_only(train.inputs))
     model = build_neural_model(kind, state_scaler, input_scaler, train.state_columns,
-                               train.input_columns, generator=generator, dtype=dtype)
+                               train.input_columns, generator=generator, dtype=dtype,
+                               input_state_dims=input_state_dims)
     net = model.net
     data = _Windows(train, config.horizon, state_scaler, input_scaler, dtype)
     val_batch = (_Windows(val, config.horizon, state_scaler, input_scaler, dtype).batch()

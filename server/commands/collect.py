@@ -1,4 +1,4 @@
-"""`catheter collect`: record a dataset with the paper's protocol through the rig session."""
+"""`catheter collect`: record a dataset with a named protocol through the rig session."""
 
 from __future__ import annotations
 
@@ -6,7 +6,13 @@ import argparse
 import time
 from pathlib import Path
 
-from hardware.collect import CollectionInterruptedError, CollectionProtocol, collect_dataset
+from hardware.collect import (
+    DEFAULT_PROTOCOL,
+    PROTOCOLS,
+    CollectionInterruptedError,
+    CollectionProtocol,
+    collect_dataset,
+)
 from hardware.session import RigConfig, open_session
 
 DEFAULT_OUT = Path("data/datasets/default")
@@ -17,6 +23,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant-config", type=Path, default=None,
                         help="plant-config JSON for the simulated bench (docs/plant-config.md)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bench and protocol")
+    parser.add_argument("--protocol", choices=list(PROTOCOLS), default=DEFAULT_PROTOCOL,
+                        help="collection protocol: 'paper' is the paper's random walk "
+                             "(reproduces its tables); the others add holds "
+                             f"(default {DEFAULT_PROTOCOL}, docs/models.md)")
     parser.add_argument("--trials", default="500,500,500,500,586",
                         help="comma-separated samples per trial (paper: 500,500,500,500,586)")
     parser.add_argument("--serial-port", default=None, help="collect from the real rig")
@@ -29,7 +39,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     sizes = tuple(int(s) for s in args.trials.split(",") if s.strip())
-    protocol = CollectionProtocol(trial_sizes=sizes)
+    protocol = CollectionProtocol(**{**PROTOCOLS[args.protocol].model_dump(),
+                                     "trial_sizes": sizes})
     config = rig_config_from_args(args)
     started = time.perf_counter()
     with open_session(config) as session, session.claim("catheter collect"), \

@@ -41,6 +41,11 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "map, path, creep and tracking (budget.md)")
     parser.add_argument("--hold-s", type=float, default=60.0,
                         help="error budget: how long the final pressures are held (s)")
+    parser.add_argument("--dither-kpa", type=float, default=None,
+                        help="approach the final pressure by a decaying dither of this first "
+                             "swing (0: none, the paper's); default: the planner's")
+    parser.add_argument("--dither-swings", type=int, default=6,
+                        help="control periods the dither takes")
     parser.add_argument("--plant-config", type=Path, default=None,
                         help="plant-config JSON for the simulated bench")
     parser.add_argument("--serial-port", default=None, help="run on the real rig")
@@ -50,7 +55,13 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.control import METHOD_KINDS, METHODS, build_controller
+    from controllers.control import (
+        DEFAULT_APPROACH,
+        METHOD_KINDS,
+        METHODS,
+        Approach,
+        build_controller,
+    )
     from controllers.experiments import (
         Exp1Config,
         Exp2Config,
@@ -70,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise ConfigError(f"unknown methods {unknown}; choose from {sorted(METHOD_KINDS)}")
     budgets = tuple(int(b) for b in args.imaging.split(",") if b.strip())
+    approach = (DEFAULT_APPROACH if args.dither_kpa is None
+                else Approach(args.dither_kpa, args.dither_swings))
     out = args.out or Path("data/experiments") / args.which
     if args.error_budget and args.which != "exp1":
         raise ConfigError("--error-budget belongs to Exp 1")
@@ -103,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
 
         if args.which == "exp1":
             config = Exp1Config(n_targets=args.targets, seed=args.seed, steps=args.steps,
-                                imaging_budgets=budgets)
+                                imaging_budgets=budgets, approach=approach)
             if args.error_budget:
                 outcome = run_error_budget(session, controllers, out, config, args.hold_s,
                                            progress=show_budget)
@@ -111,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
                 outcome = run_exp1(session, controllers, out, config, progress=show)
         else:
             config = Exp2Config(attempts=args.attempts, seed=args.seed, steps=args.steps,
-                                imaging_budget=budgets[0])
+                                imaging_budget=budgets[0], approach=approach)
             outcome = run_exp2(session, controllers, out, config, progress=show)
     print(f"report: {outcome.files['report']}")
     return 0

@@ -90,7 +90,7 @@ def test_neural_artifact_with_wrong_layer_sizes_is_refused(trained: dict, tmp_pa
 
 def test_unfitted_artifact_classes_round_trip_without_training(pose_dataset: Dataset,
                                                                tmp_path) -> None:
-    for model in (MonomialKoopman(degree=2, delays=1).fit(pose_dataset),
+    for model in (MonomialKoopman(degree=2).fit(pose_dataset),
                   LinearStateSpace(ridge=1e-3).fit(pose_dataset),
                   PCCModel().fit(pose_dataset.with_states(("x_mm", "y_mm")))):
         loaded = load_model(save_model(model, tmp_path / model.kind))

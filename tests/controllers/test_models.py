@@ -52,7 +52,7 @@ def test_mbkm_manifest_lists_exponents_and_decodes_its_own_lift(pose_dataset: Da
     model = MonomialKoopman().fit(pose_dataset)
     lifting = model.manifest["lifting"]
     assert lifting["exponents"] == monomial_exponents(3, 4).tolist()
-    assert lifting["variables"] == ["x_mm[k]", "y_mm[k]", "theta_deg[k]"]
+    assert lifting["variables"] == ["x_mm", "y_mm", "theta_deg"]
     x = pose_dataset.states[:50]
     assert np.allclose(model.decode_state(model.lift(x)), x)
     z = model.lift(x)

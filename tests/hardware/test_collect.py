@@ -8,18 +8,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hardware.collect import CollectionProtocol, collect_dataset
+from hardware.collect import PROTOCOLS, CollectionProtocol, collect_dataset, decaying_dither
 from hardware.dataset import Dataset
 from hardware.plant import load_plant_config
 from hardware.session import RigConfig, open_session
 from server.cli import main as cli_main
 
-SHORT = CollectionProtocol(trial_sizes=(6, 5), settle_s=1.0)
+
+def protocol(name: str, **fields) -> CollectionProtocol:
+    return CollectionProtocol(**{**PROTOCOLS[name].model_dump(), **fields})
 
 
-def _collect(seed: int, plant_config: Path | None = None) -> Dataset:
-    with open_session(RigConfig(seed=seed, plant_config_path=plant_config)) as session:
-        return collect_dataset(session, SHORT, seed=seed)
+SHORT = protocol("paper", trial_sizes=(6, 5), settle_s=1.0)
+
+
+def _collect(seed: int, plant_config: Path | None = None,
+             chosen: CollectionProtocol = SHORT) -> Dataset:
+    with open_session(RigConfig(seed=seed, plant_config_path=plant_config)) as session, \
+            session.claim("test"):
+        return collect_dataset(session, chosen, seed=seed)
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +51,63 @@ def test_inputs_follow_the_random_walk_protocol(dataset: Dataset) -> None:
         assert np.all((u >= 0.0) & (u <= 60.0))
     times = dataset.column("time_s")
     np.testing.assert_allclose(np.diff(times[:6]), 0.5, atol=0.02)
+
+
+def test_the_paper_protocol_draws_the_walk_it_drew_before_holds_existed(dataset) -> None:
+    assert PROTOCOLS["paper"].hold_probability == 0.0
+    assert dataset.inputs.tolist() == [[0, 8], [0, 11], [3, 7], [4, 7], [3, 0], [0, 2], [0, 0],
+                                       [0, 9], [0, 4], [7, 4], [16, 6]]
+
+
+def held_runs(inputs: np.ndarray, shortest: int) -> list[tuple[int, int]]:
+    """(start, length) of every run of at least `shortest` identical input rows."""
+    runs, start = [], 0
+    for k in range(1, len(inputs) + 1):
+        if k == len(inputs) or not np.array_equal(inputs[k], inputs[start]):
+            if k - start >= shortest:
+                runs.append((start, k - start))
+            start = k
+    return runs
+
+
+def test_hold_segments_appear_in_the_collected_data() -> None:
+    chosen = protocol("holds", trial_sizes=(80,), settle_s=1.0, hold_probability=0.1,
+                      hold_samples=(5, 8))
+    data = _collect(seed=4, chosen=chosen)
+    u = data.inputs
+    runs = held_runs(u, 6)  # a hold: its first sample plus 5 to 8 held ones
+    assert len(runs) >= 2
+    for start, length in runs:
+        assert 6 <= length <= 9 + 1  # a walk step of 0 kPa may extend a hold by one
+        assert not np.allclose(u[start], np.round(u[start]))  # drawn uniformly, not walked
+    assert data.manifest["protocol"]["hold_probability"] == 0.1
+    held = {k for start, length in runs for k in range(start, start + length)}
+    # between holds (a hold cut short by the trial's end looks like neither), the walk
+    walk = [k for k in range(1, runs[-1][0]) if k not in held and k - 1 not in held]
+    assert np.abs(u[walk] - u[[k - 1 for k in walk]]).max() <= 10.0 + 1e-9
+    # the catheter settles during a hold: its last images barely move
+    x = data.states
+    for start, length in runs:
+        assert np.linalg.norm(x[start + length - 1, :2] - x[start + length - 2, :2]) < 0.3
+
+
+def test_a_dithered_hold_is_approached_by_a_shrinking_alternation() -> None:
+    chosen = protocol("dithered-holds", trial_sizes=(60,), settle_s=1.0, hold_probability=0.1,
+                      hold_samples=(5, 5), dither_amplitude_kpa=8.0, dither_swings=5)
+    u = _collect(seed=4, chosen=chosen).inputs
+    start, _ = held_runs(u, 5)[0]
+    final = u[start]
+    swings = u[start - 4: start] - final
+    limits = (0.0, 60.0)
+    expected = decaying_dither(final, 8.0, 5, *limits)[:-1] - final
+    np.testing.assert_allclose(swings, expected)
+
+
+def test_a_dither_alternates_with_a_decaying_amplitude_and_ends_on_its_pressure() -> None:
+    rows = decaying_dither(np.array([30.0, 5.0]), 9.0, 4, 0.0, 60.0)
+    np.testing.assert_allclose(rows[:, 0], [39.0, 24.0, 33.0, 30.0])
+    np.testing.assert_allclose(rows[:, 1], [14.0, 0.0, 8.0, 5.0])  # clipped at 0 kPa
+    assert np.array_equal(decaying_dither(np.array([1.0]), 5.0, 1, 0.0, 60.0), [[1.0]])
 
 
 def test_manifest_records_provenance(dataset: Dataset) -> None:
