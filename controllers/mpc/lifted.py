@@ -102,6 +102,26 @@ class MPCPlan:
         return sum(r.fallback for r in self.log)
 
 
+@dataclass(frozen=True)
+class Monotone:
+    """A monotone plan's constraint: chamber j moves only in ``direction[j]`` (+1 up, -1
+    down, 0 either way) and never beyond ``stop_kpa[j]``, the target's pressure."""
+
+    direction: np.ndarray
+    stop_kpa: np.ndarray
+
+    def box(self, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The input box narrowed so that no chamber passes its stop."""
+        return (np.where(self.direction < 0, np.maximum(low, self.stop_kpa), low),
+                np.where(self.direction > 0, np.minimum(high, self.stop_kpa), high))
+
+    def window(self, u_prev: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+        """The pressures one step may reach from u_prev: the rate window, one way only."""
+        low, high = self.box(u_prev - step, u_prev + step)
+        return (np.where(self.direction > 0, u_prev, low),
+                np.where(self.direction < 0, u_prev, high))
+
+
 class LiftedMPC:
     """Eq. 13 on one model: condensed once per (model, horizon); per step q, l, u only."""
 
@@ -185,16 +205,23 @@ class LiftedMPC:
 
     def solve_step(
         self, q_target: np.ndarray, z: np.ndarray, v_prev: np.ndarray,
-        warm: np.ndarray | None, direction: np.ndarray | None = None,
+        warm: np.ndarray | None, monotone: Monotone | None = None,
     ) -> SolveResult:
-        """Build q, l, u for the lifted state z and the previous input, and solve."""
+        """Build q, l, u for the lifted state z and the previous input, and solve.
+
+        A monotone plan of a pressure-input model gets its direction as increment bounds and
+        its stop as the box (NINK's, whose u_tilde is no pressure, is projected after
+        decoding instead, in _to_pressure).
+        """
         q = self.qp.linear_term(q_target, z, v_prev)
-        rows_direction = direction if self.max_step is not None else None
-        lo, hi = self.qp.bounds(v_prev, self.low, self.high, self.max_step, rows_direction)
+        low, high, direction = self.low, self.high, None
+        if monotone is not None and self.max_step is not None:
+            (low, high), direction = monotone.box(low, high), monotone.direction
+        lo, hi = self.qp.bounds(v_prev, low, high, self.max_step, direction)
         return self.solver.solve(q, lo, hi, warm)
 
     def _to_pressure(self, x: np.ndarray, v: np.ndarray, u_prev: np.ndarray,
-                     direction: np.ndarray | None = None
+                     monotone: Monotone | None = None
                      ) -> tuple[np.ndarray, np.ndarray, bool]:
         """(pressure to apply, the u_tilde that pressure really is, clipped?) for one step.
 
@@ -207,10 +234,8 @@ class LiftedMPC:
         u = raw
         if self.settings.rate_limited:
             step = self.limits.max_pressure_rate_kpa_s * self.control_period_s
-            lo, hi = u_prev - step, u_prev + step
-            if direction is not None:
-                lo = np.where(direction > 0, u_prev, lo)
-                hi = np.where(direction < 0, u_prev, hi)
+            lo, hi = ((u_prev - step, u_prev + step) if monotone is None
+                      else monotone.window(u_prev, step))
             u = np.clip(u, lo, hi)
         u = np.clip(u, self.limits.min_pressure_kpa, self.limits.max_pressure_kpa)
         moved = float(np.max(np.abs(u - raw)))
@@ -247,7 +272,7 @@ class LiftedMPC:
         v_prev = (u_prev if self.model.input_is_linear
                   else np.clip(self.model.encode_input(x, u_prev), self.low, self.high))
         q_target = self.target_term(x_des, u_des_kpa)
-        direction = self._direction(u_prev, u_des_kpa)
+        monotone = self._monotone(u_prev, u_des_kpa)
         warm: np.ndarray | None = None
         pressures = np.empty((steps, m))
         states = np.empty((steps + 1, n))
@@ -255,7 +280,7 @@ class LiftedMPC:
         records: list[StepRecord] = []
         z = self.model.lift_held(x, u_prev)
         for k in range(steps):
-            result = self.solve_step(q_target, z, v_prev, warm, direction)
+            result = self.solve_step(q_target, z, v_prev, warm, monotone)
             if result.ok:
                 V = result.x
             else:
@@ -263,7 +288,7 @@ class LiftedMPC:
                                                           self.settings.horizon)
                 log.warning("MPC step %d: solver %s after %d iterations; using the shifted "
                             "previous plan", k, result.status, result.iterations)
-            u, v, clipped = self._to_pressure(x, V[:m], u_prev, direction)
+            u, v, clipped = self._to_pressure(x, V[:m], u_prev, monotone)
             records.append(StepRecord(k, result.status, result.iterations,
                                       result.solve_time_s, not result.ok, clipped))
             pressures[k] = u
@@ -274,15 +299,16 @@ class LiftedMPC:
             warm = np.concatenate([V[m:], V[-m:]])
         return MPCPlan(pressures, states, records)
 
-    def _direction(self, u_prev: np.ndarray, u_des: np.ndarray | None) -> np.ndarray | None:
-        """+1 / -1 per chamber toward u_des for a monotone plan (0 within MONOTONE_DEADBAND_KPA);
-        None when the plan is free."""
+    def _monotone(self, u_prev: np.ndarray, u_des: np.ndarray | None) -> Monotone | None:
+        """Each chamber's way toward u_des (either way within MONOTONE_DEADBAND_KPA), or None
+        when the plan is free."""
         if not self.settings.monotone:
             return None
         if u_des is None:
             raise ConfigError("a monotone plan needs the target's pressure (u_des_kpa)")
-        gap = np.asarray(u_des, dtype=float).reshape(u_prev.shape) - u_prev
-        return np.where(np.abs(gap) <= MONOTONE_DEADBAND_KPA, 0.0, np.sign(gap))
+        stop = np.asarray(u_des, dtype=float).reshape(u_prev.shape)
+        gap = stop - u_prev
+        return Monotone(np.where(np.abs(gap) <= MONOTONE_DEADBAND_KPA, 0.0, np.sign(gap)), stop)
 
 
 def _inverse_square(spread: np.ndarray) -> np.ndarray:

@@ -228,3 +228,41 @@ def test_nink_reachable_target_needs_no_clipping() -> None:
     plan = make_mpc(model).plan(np.zeros(2), x, 30)
     assert np.linalg.norm(plan.predicted_states[-1] - x) < 0.1
     assert np.allclose(plan.pressures_kpa[-1], u_star, atol=0.5)
+
+
+def test_a_monotone_plan_moves_each_chamber_one_way_only() -> None:
+    model = ToyLinearModel()
+    u_star = np.array([30.0, 20.0])
+    target = model.steady_state(u_star)
+    free = make_mpc(model).plan(np.zeros(2), target, 30)
+    assert (free.pressures_kpa.max(axis=0) > u_star + 1.0).any()  # the free plan overshoots
+    plan = make_mpc(model, monotone=True).plan(np.zeros(2), target, 30, u_des_kpa=u_star)
+    steps = np.diff(np.vstack([np.zeros(2), plan.pressures_kpa]), axis=0)
+    assert steps.min() >= -1e-6
+    assert np.linalg.norm(plan.predicted_states[-1] - target) < 0.1
+    # from a held higher pressure the same target is approached from above
+    u0 = np.array([55.0, 50.0])
+    down = make_mpc(model, monotone=True).plan(model.steady_state(u0), target, 30,
+                                               u_prev_kpa=u0, u_des_kpa=u_star)
+    steps = np.diff(np.vstack([u0, down.pressures_kpa]), axis=0)
+    assert steps.max() <= 1e-6
+    assert np.allclose(down.pressures_kpa[-1], u_star, atol=0.5)
+
+
+def test_a_monotone_nink_plan_is_projected_after_decoding() -> None:
+    model = ToyNonlinearInputModel()
+    u_star = np.array([24.0, 18.0])
+    x = np.zeros(2)
+    for _ in range(200):
+        x = model.A @ x + model.B @ model.encode_input(x, u_star)
+    plan = make_mpc(model, monotone=True).plan(np.zeros(2), x, 30, u_des_kpa=u_star)
+    steps = np.diff(np.vstack([np.zeros(2), plan.pressures_kpa]), axis=0)
+    assert steps.min() >= -1e-9
+    assert np.allclose(model.predict(np.zeros(2), plan.pressures_kpa), plan.predicted_states)
+
+
+def test_a_monotone_plan_needs_the_target_pressure_and_rate_rows() -> None:
+    with pytest.raises(ConfigError, match="rate-limited"):
+        MPCSettings(monotone=True, rate_limited=False)
+    with pytest.raises(ConfigError, match="u_des_kpa"):
+        make_mpc(ToyLinearModel(), monotone=True).plan(np.zeros(2), np.ones(2), 3)
