@@ -11,8 +11,11 @@ from controllers.control.dls import DLSController, dls_step
 from controllers.control.mpc_controller import MPCController
 from controllers.control.planner import (
     DEFAULT_APPROACH,
+    DEFAULT_GUARD,
     NO_APPROACH,
+    NO_GUARD,
     Approach,
+    ImageGuard,
     TrialCancelledError,
     TrialResult,
     TrialSample,
@@ -26,6 +29,7 @@ from controllers.control.workspace import Location, Workspace
 
 __all__ = [
     "DEFAULT_APPROACH",
+    "DEFAULT_GUARD",
     "METHODS",
     "METHOD_KINDS",
     "Controller",
@@ -33,7 +37,9 @@ __all__ = [
     "Approach",
     "Location",
     "MPCController",
+    "ImageGuard",
     "NO_APPROACH",
+    "NO_GUARD",
     "Plan",
     "StableDetector",
     "Target",

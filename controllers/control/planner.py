@@ -94,6 +94,39 @@ class Approach:
         return rows
 
 
+@dataclass(frozen=True)
+class ImageGuard:
+    """When to stop trusting the images' disturbance estimates (beyond the paper).
+
+    The correction assumes the model's error is a slowly varying offset; then each image's
+    estimate d_i = y_i - x_sim_i is about the last one. When the loop oscillates instead,
+    the estimates grow from one image to the next. The guard fires at image i >= 2 when
+    ``|d_i| > growth * |d_{i-1}| + floor_mm`` (positions, mm): the rest of the attempt then
+    follows the first, open-loop plan again and takes no more images, so it ends at the
+    open-loop plan's final pressure. ``growth`` None switches the guard off.
+    """
+
+    growth: float | None = 1.0
+    floor_mm: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.growth is not None and (not np.isfinite(self.growth) or self.growth <= 0):
+            raise ConfigError(f"the image guard's growth must be positive, got {self.growth}")
+        if not np.isfinite(self.floor_mm) or self.floor_mm < 0:
+            raise ConfigError(f"the image guard's floor must be >= 0 mm, got {self.floor_mm}")
+
+    def fires(self, estimates: list[np.ndarray]) -> bool:
+        """Whether the newest estimate grew beyond the one before (two images at least)."""
+        if self.growth is None or len(estimates) < 2:
+            return False
+        new, old = (float(np.linalg.norm(d[:2])) for d in estimates[-1:-3:-1])
+        return new > self.growth * old + self.floor_mm
+
+
+NO_GUARD = ImageGuard(growth=None)
+DEFAULT_GUARD = NO_GUARD
+"""The image guard every trial uses unless told otherwise (docs/control.md says why)."""
+
 NO_APPROACH = Approach()
 DEFAULT_APPROACH = NO_APPROACH
 """The approach every trial uses unless told otherwise (docs/control.md says why)."""
@@ -125,6 +158,8 @@ class TrialResult:
     plan: Plan
     images_used: int = 0
     replans: list[Plan] = field(default_factory=list)
+    disturbances: list[np.ndarray] = field(default_factory=list)
+    guard_fired_at: int | None = None        # the step whose image made the guard fire
 
     @property
     def stable(self) -> bool:
@@ -152,6 +187,7 @@ def run_open_loop_trial(
     detector: StableDetector | None = None,
     max_settle_s: float = DEFAULT_MAX_SETTLE_S,
     approach: Approach = DEFAULT_APPROACH,
+    guard: ImageGuard = DEFAULT_GUARD,
 ) -> TrialResult:
     """Run one attempt of Algorithm 1 through `session` (which the caller has claimed).
 
@@ -194,18 +230,26 @@ def run_open_loop_trial(
     x_initial, u_start = pose0.as_array(n), u_prev.copy()
     applied: list[np.ndarray] = []
     image_at = set(imaging_steps(steps, imaging_budget))
+    disturbances: list[np.ndarray] = []
+    fired_at: int | None = None
     started_s = session.now_s()
     for k in range(steps):
         check_cancel()
-        if k in image_at:
+        if k in image_at and fired_at is None:
             pose = session.measure_pose()
             record("image", None, None, pose)
             x_sim = controller.simulate(x_initial, np.array(applied), u_start)[-1]
             bias = pose.as_array(n) - x_sim
-            current = controller.plan(x_sim, _aim(controller, target, bias, x_sim), steps - k,
-                                      u_prev_kpa=u_prev)
-            offset = k
-            replans.append(current)
+            disturbances.append(bias)
+            if guard.fires(disturbances):
+                log.info("image guard fired at step %d: disturbance estimates %s", k,
+                         [round(float(np.linalg.norm(d[:2])), 2) for d in disturbances])
+                fired_at, current, offset = k, plan, 0
+            else:
+                current = controller.plan(x_sim, _aim(controller, target, bias, x_sim),
+                                          steps - k, u_prev_kpa=u_prev)
+                offset = k
+                replans.append(current)
         u_prev = current.pressures_kpa[k - offset]
         session.set_pressures_kpa(u_prev)
         applied.append(u_prev)
@@ -245,8 +289,10 @@ def run_open_loop_trial(
         time_to_stable_s=None if since is None else since - started_s,
         samples=samples,
         plan=plan,
-        images_used=len(replans),
+        images_used=len(disturbances),
         replans=replans,
+        disturbances=disturbances,
+        guard_fired_at=fired_at,
     )
 
 
@@ -273,6 +319,8 @@ def trial_summary(result: TrialResult) -> dict[str, Any]:
         "error_deg": result.error_deg,
         "time_to_stable_s": result.time_to_stable_s,
         "images_used": result.images_used,
+        "disturbances_mm": [np.round(d, 3).tolist() for d in result.disturbances],
+        "guard_fired_at": result.guard_fired_at,
         "clipped_steps": result.plan.clipped_steps,
         "fallback_steps": sum(bool(r.get("fallback")) for r in result.plan.solver_log),
     }

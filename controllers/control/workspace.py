@@ -101,7 +101,7 @@ class Workspace:
     def locate(self, point: np.ndarray, dims: tuple[int, int] = (0, 1)) -> Location:
         """Where `point` (2,) falls in state coordinates `dims` (default x, y)."""
         p = np.asarray(point, dtype=float).reshape(2)
-        tri_xy, tri_state, tri_p = self._triangles(dims)
+        tri_xy, tri_state, tri_p = self.triangles(dims)
         a, b, c = tri_xy[:, 0], tri_xy[:, 1], tri_xy[:, 2]
         v0, v1, v2 = b - a, c - a, p - a
         det = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
@@ -149,7 +149,7 @@ class Workspace:
             state[2] = target.theta_deg
         return state
 
-    def _triangles(self, dims: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def triangles(self, dims: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Two triangles per grid cell: coordinates (T, 3, 2), states (T, 3, n), kPa (T, 3, 2)."""
         S, P = self.states, self.pressures_kpa
         corners = [(slice(None, -1), slice(None, -1)), (slice(1, None), slice(None, -1)),

@@ -38,7 +38,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controllers.control import DEFAULT_APPROACH, Approach, Controller, Target
+from controllers.control import (
+    DEFAULT_APPROACH,
+    DEFAULT_GUARD,
+    Approach,
+    Controller,
+    ImageGuard,
+    Target,
+)
 from controllers.experiments.common import Attempt, attempt, settle
 from controllers.experiments.exp1 import Exp1Config, draw_targets
 from controllers.metrics_tables import format_table1, table1_row
@@ -143,7 +150,8 @@ def _held_from_rest(session: RigSession, pressures: np.ndarray, hold_s: float) -
 def measure_budget(session: RigSession, controller: Controller, target: Target, steps: int,
                    *, target_id: int, imaging_budget: int = 0,
                    hold_s: float = DEFAULT_HOLD_S,
-                   approach: Approach = DEFAULT_APPROACH) -> BudgetEntry:
+                   approach: Approach = DEFAULT_APPROACH,
+                   guard: ImageGuard = DEFAULT_GUARD) -> BudgetEntry:
     """Run one Exp 1 attempt from rest and the runs that split its error (module docstring).
 
     The caller has claimed the session. Leaves the rig at rest.
@@ -154,7 +162,7 @@ def measure_budget(session: RigSession, controller: Controller, target: Target, 
     period = session.config.control_period_s
     settle(session, np.zeros(session.n_inputs))
     a = attempt(session, controller, target, steps, experiment="exp1", target_id=target_id,
-                index=1, imaging_budget=imaging_budget, approach=approach)
+                index=1, imaging_budget=imaging_budget, approach=approach, guard=guard)
     tracked_final = a.result.final_pose
     true_final = true_tip_pose(session)
     _hold_until(session, _motion_end_s(a) + hold_s)
@@ -188,7 +196,9 @@ def measure_budget(session: RigSession, controller: Controller, target: Target, 
     residual = total - sum(v for v in parts.values() if v is not None)
     extra = {"model_plan_mm": model_plan.tolist(), "model_rest_mm": model_rest.tolist(),
              "step_mm": step.as_array(2).tolist(), "ramp_mm": ramp.as_array(2).tolist(),
-             "held_mm": held.as_array(2).tolist(), "final_true_mm": F_true.tolist()}
+             "held_mm": held.as_array(2).tolist(), "final_true_mm": F_true.tolist(),
+             "disturbances_mm": [np.round(d, 3).tolist() for d in a.result.disturbances],
+             "guard_fired_at": a.result.guard_fired_at}
     return BudgetEntry(controller.method, target_id, imaging_budget, a.status, total, parts,
                        residual, p_final, a, extra)
 
@@ -220,7 +230,7 @@ def run_error_budget(session: RigSession, controllers: Mapping[str, Controller],
             for i, target in enumerate(outcome.targets, start=1):
                 entry = measure_budget(session, controller, target, config.steps,
                                        target_id=i, imaging_budget=budget, hold_s=hold_s,
-                                       approach=config.approach)
+                                       approach=config.approach, guard=config.guard)
                 with records.open("a", encoding="utf-8") as f:
                     f.write(json.dumps(entry.record()) + "\n")
                 outcome.entries.append(entry)

@@ -20,8 +20,10 @@ import numpy as np
 
 from controllers.control import (
     DEFAULT_APPROACH,
+    DEFAULT_GUARD,
     Approach,
     Controller,
+    ImageGuard,
     StableDetector,
     Target,
     TrialResult,
@@ -109,7 +111,8 @@ def attempt(session: RigSession, controller: Controller, target: Target, steps: 
             experiment: str, target_id: int, index: int, imaging_budget: int,
             stage_offset_mm: float | None = None,
             on_sample: Callable | None = None,
-            approach: Approach = DEFAULT_APPROACH) -> Attempt:
+            approach: Approach = DEFAULT_APPROACH,
+            guard: ImageGuard = DEFAULT_GUARD) -> Attempt:
     """Run one trial; a target outside the model's workspace is aimed at its nearest point.
 
     The refusal is the planner's contract; an experiment still owes the method a number, so
@@ -118,14 +121,16 @@ def attempt(session: RigSession, controller: Controller, target: Target, steps: 
     aim, status = target, "ok"
     try:
         result = run_open_loop_trial(session, controller, aim, steps, imaging_budget,
-                                     stage_offset_mm, on_sample=on_sample, approach=approach)
+                                     stage_offset_mm, on_sample=on_sample, approach=approach,
+                                     guard=guard)
     except UnreachableTargetError as e:
         aim = Target(e.nearest[0], e.nearest[1], target.theta_deg)
         status = "retargeted"
         log.info("%s: target %d outside the workspace; aiming at %s", controller.method,
                  target_id, e.nearest)
         result = run_open_loop_trial(session, controller, aim, steps, imaging_budget,
-                                     stage_offset_mm, on_sample=on_sample, approach=approach)
+                                     stage_offset_mm, on_sample=on_sample, approach=approach,
+                                     guard=guard)
     return Attempt(experiment, controller.method, target_id, index, target, imaging_budget,
                    status, scored_against(result, target), aim)
 

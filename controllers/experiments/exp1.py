@@ -18,7 +18,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controllers.control import DEFAULT_APPROACH, Approach, Controller, Target
+from controllers.control import (
+    DEFAULT_APPROACH,
+    DEFAULT_GUARD,
+    Approach,
+    Controller,
+    ImageGuard,
+    Target,
+)
 from controllers.experiments.common import (
     Attempt,
     AttemptStart,
@@ -52,6 +59,7 @@ class Exp1Config:
     imaging_budgets: tuple[int, ...] = (0,)
     target_pressure_kpa: tuple[float, float] = (5.0, 55.0)
     approach: Approach = DEFAULT_APPROACH
+    guard: ImageGuard = DEFAULT_GUARD
 
     def __post_init__(self) -> None:
         if self.n_targets < 1 or self.steps < 1 or not self.imaging_budgets:
@@ -104,7 +112,7 @@ def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir
                 item = attempt(session, controller, target, config.steps, experiment="exp1",
                                target_id=i, index=1, imaging_budget=budget,
                                on_sample=sample_callback(on_sample, begun),
-                               approach=config.approach)
+                               approach=config.approach, guard=config.guard)
                 writer.write(item)
                 outcome.attempts.append(item)
                 if progress is not None:

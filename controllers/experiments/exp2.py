@@ -22,8 +22,10 @@ import numpy as np
 
 from controllers.control import (
     DEFAULT_APPROACH,
+    DEFAULT_GUARD,
     Approach,
     Controller,
+    ImageGuard,
     Target,
     run_open_loop_trial,
 )
@@ -63,6 +65,7 @@ class Exp2Config:
     start_pressure_kpa: tuple[float, float] = (0.0, 30.0)
     target_ids: tuple[int, ...] | None = None
     approach: Approach = DEFAULT_APPROACH
+    guard: ImageGuard = DEFAULT_GUARD
 
     def __post_init__(self) -> None:
         if self.attempts < 1 or self.steps < 1:
@@ -131,7 +134,7 @@ def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir
                 result = run_open_loop_trial(session, controller, aim, config.steps,
                                              config.imaging_budget, offset_mm,
                                              on_sample=sample_callback(on_sample, begun),
-                                             approach=config.approach)
+                                             approach=config.approach, guard=config.guard)
                 item = Attempt("exp2", method, spec.id, j, target, config.imaging_budget,
                                "retargeted" if moved else "ok", scored_against(result, target),
                                aim, {"stage_offset_mm": offset_mm,

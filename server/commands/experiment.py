@@ -2,12 +2,18 @@
 
 Models are trained from a recorded dataset at the start (MBKM, SSM and PCC in well under a
 second; NINK and LINK with the chosen preset), position-only for Exp 1 and full pose for
-Exp 2. Each run writes report.md, attempts.csv, trials.jsonl and PNG plots into --out.
+Exp 2, with the chosen setup (``--setup paper`` or ``default``; single options override
+parts of it). The session runs the dataset's rig: its bench seed by default, and another
+bench seed or plant config is refused. Exp 2 on a plant other than the default one uses
+phantom headings derived for that rig and stored beside its dataset. Each run writes
+report.md, attempts.csv, trials.jsonl and PNG plots into --out (``--error-budget``:
+budget.md, budget.csv, budget.jsonl, budget.png).
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from server.commands.collect import rig_config_from_args
@@ -15,6 +21,7 @@ from server.commands.collect import rig_config_from_args
 
 def register(parser: argparse.ArgumentParser) -> None:
     from controllers.control import METHODS
+    from controllers.experiments.setups import SETUPS
 
     parser.add_argument("which", choices=("exp1", "exp2"), help="Exp 1 (Table I) or Exp 2 "
                         "(Table II)")
@@ -22,7 +29,14 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="dataset folder to train the models on (catheter collect)")
     parser.add_argument("--methods", default=None,
                         help=f"comma-separated methods (default {','.join(METHODS)})")
-    parser.add_argument("--preset", default="fast", help="training preset for NINK and LINK")
+    parser.add_argument("--setup", choices=sorted(SETUPS), default="default",
+                        help="training and control setup: 'paper' reproduces the first "
+                             "tables of docs/results.md, 'default' is the one that measured "
+                             "best (controllers/experiments/setups.py)")
+    parser.add_argument("--preset", default=None, help="training preset for NINK and LINK "
+                        "(default: the setup's)")
+    parser.add_argument("--delays", type=int, default=None,
+                        help="delay coordinates of x and u for the lifted models")
     parser.add_argument("--out", type=Path, default=None, help="report folder "
                         "(default data/experiments/<exp>)")
     parser.add_argument("--seed", type=int, default=0,
@@ -41,11 +55,18 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "map, path, creep and tracking (budget.md)")
     parser.add_argument("--hold-s", type=float, default=60.0,
                         help="error budget: how long the final pressures are held (s)")
+    parser.add_argument("--mpc-horizon", type=int, default=None, help="MPC horizon (steps)")
+    parser.add_argument("--eps", type=float, default=None, help="OSQP eps_abs and eps_rel")
+    parser.add_argument("--monotone", action=argparse.BooleanOptionalAction, default=None,
+                        help="monotone MPC plans (each chamber one way, toward the target)")
     parser.add_argument("--dither-kpa", type=float, default=None,
                         help="approach the final pressure by a decaying dither of this first "
-                             "swing (0: none, the paper's); default: the planner's")
+                             "swing (0: none, the paper's)")
     parser.add_argument("--dither-swings", type=int, default=6,
                         help="control periods the dither takes")
+    parser.add_argument("--guard", action=argparse.BooleanOptionalAction, default=None,
+                        help="the image guard (falls back to open loop when the disturbance "
+                             "estimates grow)")
     parser.add_argument("--plant-config", type=Path, default=None,
                         help="plant-config JSON for the simulated bench")
     parser.add_argument("--serial-port", default=None, help="run on the real rig")
@@ -54,14 +75,27 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="camera calibration JSON (real rig)")
 
 
+def chosen_setup(args: argparse.Namespace):
+    """The named setup with the command line's single overrides."""
+    from controllers.control import Approach, ImageGuard
+    from controllers.experiments.setups import setup_named
+
+    setup = setup_named(args.setup)
+    mpc = {k: v for k, v in (("horizon", args.mpc_horizon), ("eps", args.eps),
+                             ("monotone", args.monotone)) if v is not None}
+    train = {} if args.delays is None else {"delays": args.delays}
+    approach = None if args.dither_kpa is None else Approach(args.dither_kpa,
+                                                               args.dither_swings)
+    guard = None if args.guard is None else (ImageGuard() if args.guard
+                                             else ImageGuard(growth=None))
+    setup = setup.with_overrides(train=train, mpc=mpc, approach=approach, guard=guard)
+    if args.preset is not None:
+        setup = replace(setup, preset=args.preset)
+    return setup
+
+
 def run(args: argparse.Namespace) -> int:
-    from controllers.control import (
-        DEFAULT_APPROACH,
-        METHOD_KINDS,
-        METHODS,
-        Approach,
-        build_controller,
-    )
+    from controllers.control import METHOD_KINDS, METHODS, build_controller
     from controllers.experiments import (
         Exp1Config,
         Exp2Config,
@@ -71,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
         run_exp1,
         run_exp2,
     )
+    from controllers.experiments.headings import phantom_for_rig
+    from controllers.phantom import load_phantom
     from controllers.training import train_model
     from hardware.dataset import Dataset
     from hardware.errors import ConfigError
@@ -80,26 +116,35 @@ def run(args: argparse.Namespace) -> int:
     unknown = [m for m in methods if m not in METHOD_KINDS]
     if unknown:
         raise ConfigError(f"unknown methods {unknown}; choose from {sorted(METHOD_KINDS)}")
-    budgets = tuple(int(b) for b in args.imaging.split(",") if b.strip())
-    approach = (DEFAULT_APPROACH if args.dither_kpa is None
-                else Approach(args.dither_kpa, args.dither_swings))
-    out = args.out or Path("data/experiments") / args.which
     if args.error_budget and args.which != "exp1":
         raise ConfigError("--error-budget belongs to Exp 1")
+    budgets = tuple(int(b) for b in args.imaging.split(",") if b.strip())
+    setup = chosen_setup(args)
+    out = args.out or Path("data/experiments") / args.which
     dataset = Dataset.load(args.dataset)
     columns = ("x_mm", "y_mm") if args.which == "exp1" else None
     owner = f"experiment {args.which}"
     recorded_seed = dataset_bench_seed(dataset)
     bench_seed = args.bench_seed if args.bench_seed is not None else recorded_seed
-    with open_session(rig_config_from_args(args, bench_seed)) as session, session.claim(owner):
+    rig = rig_config_from_args(args, bench_seed)
+    phantom = None
+    if args.which == "exp2":
+        # a session of its own, so that a run deriving the headings and one reading them
+        # put the same rig history before the attempts
+        with open_session(rig) as session, session.claim("phantom headings"):
+            check_same_rig(dataset, session.provenance(), f"dataset {args.dataset}")
+            phantom = phantom_for_rig(session, load_phantom(), args.dataset)
+    with open_session(rig) as session, session.claim(owner):
         check_same_rig(dataset, session.provenance(), f"dataset {args.dataset}")
         controllers = {}
         for method in methods:
-            model, report = train_model(METHOD_KINDS[method], dataset, preset=args.preset,
-                                        seed=args.seed, state_columns=columns)
+            model, report = train_model(METHOD_KINDS[method], dataset, preset=setup.preset,
+                                        seed=args.seed, state_columns=columns,
+                                        **setup.train_overrides)
             print(f"trained {method} ({METHOD_KINDS[method]}) in {report.wall_time_s:.1f} s")
+            options = {} if method == "pcc" else {"settings": setup.mpc}
             controllers[method] = build_controller(method, model, session.limits,
-                                                   session.config.control_period_s)
+                                                   session.config.control_period_s, **options)
 
         def show(item) -> None:
             r = item.result
@@ -116,7 +161,8 @@ def run(args: argparse.Namespace) -> int:
 
         if args.which == "exp1":
             config = Exp1Config(n_targets=args.targets, seed=args.seed, steps=args.steps,
-                                imaging_budgets=budgets, approach=approach)
+                                imaging_budgets=budgets, approach=setup.approach,
+                                guard=setup.guard)
             if args.error_budget:
                 outcome = run_error_budget(session, controllers, out, config, args.hold_s,
                                            progress=show_budget)
@@ -124,7 +170,9 @@ def run(args: argparse.Namespace) -> int:
                 outcome = run_exp1(session, controllers, out, config, progress=show)
         else:
             config = Exp2Config(attempts=args.attempts, seed=args.seed, steps=args.steps,
-                                imaging_budget=budgets[0], approach=approach)
-            outcome = run_exp2(session, controllers, out, config, progress=show)
+                                imaging_budget=budgets[0], approach=setup.approach,
+                                guard=setup.guard)
+            outcome = run_exp2(session, controllers, out, config, phantom=phantom,
+                               progress=show)
     print(f"report: {outcome.files['report']}")
     return 0

@@ -1,0 +1,58 @@
+"""Named experiment setups: how models are trained and plans are made, besides the data.
+
+``paper`` is the configuration the first tables of docs/results.md were measured with (the
+paper's protocol and control: open loop, the MPC cost of eq. 13, no memory, no guard; the
+``fast`` training preset). ``default`` is the configuration that measured best on the
+selection seeds (docs/results.md says how it was chosen); the console uses the same
+defaults. Command-line options override single parts of a setup.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from controllers.control import (
+    DEFAULT_APPROACH,
+    DEFAULT_GUARD,
+    NO_APPROACH,
+    NO_GUARD,
+    Approach,
+    ImageGuard,
+)
+from controllers.mpc import MPCSettings
+from hardware.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Training preset and overrides, MPC settings, the final approach and the image guard."""
+
+    preset: str = "fast"
+    train_overrides: dict[str, Any] = field(default_factory=dict)
+    mpc: MPCSettings = field(default_factory=MPCSettings)
+    approach: Approach = DEFAULT_APPROACH
+    guard: ImageGuard = DEFAULT_GUARD
+
+    def with_overrides(self, *, train: dict[str, Any] | None = None,
+                       mpc: dict[str, Any] | None = None, approach: Approach | None = None,
+                       guard: ImageGuard | None = None) -> Setup:
+        """A copy with single parts replaced (None keeps the setup's own)."""
+        return replace(
+            self,
+            train_overrides={**self.train_overrides, **(train or {})},
+            mpc=replace(self.mpc, **(mpc or {})),
+            approach=self.approach if approach is None else approach,
+            guard=self.guard if guard is None else guard)
+
+
+SETUPS: dict[str, Setup] = {
+    "paper": Setup(preset="fast", mpc=MPCSettings(), approach=NO_APPROACH, guard=NO_GUARD),
+    "default": Setup(),
+}
+
+
+def setup_named(name: str) -> Setup:
+    if name not in SETUPS:
+        raise ConfigError(f"unknown setup {name!r}; choose one of {sorted(SETUPS)}")
+    return SETUPS[name]
