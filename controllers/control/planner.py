@@ -96,34 +96,57 @@ class Approach:
 
 @dataclass(frozen=True)
 class ImageGuard:
-    """When to stop trusting the images' disturbance estimates (beyond the paper).
+    """When to stop trusting the images' corrections (beyond the paper).
 
-    The correction assumes the model's error is a slowly varying offset; then each image's
-    estimate d_i = y_i - x_sim_i is about the last one. When the loop oscillates instead,
-    the estimates grow from one image to the next. The guard fires at image i >= 2 when
-    ``|d_i| > growth * |d_{i-1}| + floor_mm`` (positions, mm): the rest of the attempt then
-    follows the first, open-loop plan again and takes no more images, so it ends at the
-    open-loop plan's final pressure. ``growth`` None switches the guard off.
+    The correction assumes (1) that the model's error is a slowly varying offset, so each
+    image's estimate d_i = y_i - x_sim_i is about the last one, and (2) that the controller
+    can put its model at the corrected aim. Both can be checked online, with what the
+    controller knows at image i:
+
+    * ``max_plan_miss_mm``: the re-plan's own predicted final position misses its
+      (corrected) aim by more than this: the controller cannot place its model where the
+      correction needs it, so moving the aim moves the plant unpredictably;
+    * ``growth``: at image i >= 2, ``|d_i| > growth |d_{i-1}| + floor_mm`` (positions, mm):
+      the estimates grow instead of settling.
+
+    When either fires, the re-plan is dropped, no more images are taken, and the rest of the
+    attempt follows the first, open-loop plan again (each step kept inside the rate window
+    around the previous command), so it ends at the open-loop plan's final pressure.
+    None switches a criterion off.
     """
 
-    growth: float | None = 1.0
+    max_plan_miss_mm: float | None = None
+    growth: float | None = None
     floor_mm: float = 0.5
 
     def __post_init__(self) -> None:
-        if self.growth is not None and (not np.isfinite(self.growth) or self.growth <= 0):
-            raise ConfigError(f"the image guard's growth must be positive, got {self.growth}")
+        for name in ("max_plan_miss_mm", "growth"):
+            value = getattr(self, name)
+            if value is not None and (not np.isfinite(value) or value <= 0):
+                raise ConfigError(f"the image guard's {name} must be positive, got {value}")
         if not np.isfinite(self.floor_mm) or self.floor_mm < 0:
             raise ConfigError(f"the image guard's floor must be >= 0 mm, got {self.floor_mm}")
 
-    def fires(self, estimates: list[np.ndarray]) -> bool:
+    @property
+    def active(self) -> bool:
+        return self.max_plan_miss_mm is not None or self.growth is not None
+
+    def estimates_grew(self, estimates: list[np.ndarray]) -> bool:
         """Whether the newest estimate grew beyond the one before (two images at least)."""
         if self.growth is None or len(estimates) < 2:
             return False
         new, old = (float(np.linalg.norm(d[:2])) for d in estimates[-1:-3:-1])
         return new > self.growth * old + self.floor_mm
 
+    def plan_misses(self, replan: Plan, aim: Target) -> bool:
+        """Whether the re-plan's predicted end misses its aim by more than allowed."""
+        if self.max_plan_miss_mm is None:
+            return False
+        end = replan.predicted_states[-1][:2]
+        return float(np.linalg.norm(end - aim.position_mm)) > self.max_plan_miss_mm
 
-NO_GUARD = ImageGuard(growth=None)
+
+NO_GUARD = ImageGuard()
 DEFAULT_GUARD = NO_GUARD
 """The image guard every trial uses unless told otherwise (docs/control.md says why)."""
 
@@ -241,16 +264,20 @@ def run_open_loop_trial(
             x_sim = controller.simulate(x_initial, np.array(applied), u_start)[-1]
             bias = pose.as_array(n) - x_sim
             disturbances.append(bias)
-            if guard.fires(disturbances):
-                log.info("image guard fired at step %d: disturbance estimates %s", k,
+            aim = _aim(controller, target, bias, x_sim)
+            replan = None if guard.estimates_grew(disturbances) else controller.plan(
+                x_sim, aim, steps - k, u_prev_kpa=u_prev)
+            if replan is None or guard.plan_misses(replan, aim):
+                log.info("image guard fired at step %d: disturbance estimates %s mm", k,
                          [round(float(np.linalg.norm(d[:2])), 2) for d in disturbances])
                 fired_at, current, offset = k, plan, 0
             else:
-                current = controller.plan(x_sim, _aim(controller, target, bias, x_sim),
-                                          steps - k, u_prev_kpa=u_prev)
-                offset = k
+                current, offset = replan, k
                 replans.append(current)
         u_prev = current.pressures_kpa[k - offset]
+        if fired_at is not None:  # back to the open-loop plan, within the rate window
+            step = limits.max_pressure_rate_kpa_s * period
+            u_prev = np.clip(u_prev, applied[-1] - step, applied[-1] + step)
         session.set_pressures_kpa(u_prev)
         applied.append(u_prev)
         session.wait_s(period)
