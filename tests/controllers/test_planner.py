@@ -11,6 +11,9 @@ import pytest
 from test_mpc import ToyLinearModel
 
 from controllers.control import (
+    Approach,
+    ImageGuard,
+    Plan,
     StableDetector,
     Target,
     TrialCancelledError,
@@ -212,3 +215,76 @@ def test_the_stable_detector_rejects_creep_and_turning() -> None:
         turning.add(1.0, Pose(0.0, 0.0, 0.0))
     with pytest.raises(ConfigError, match="window_s"):
         StableDetector(window_s=0.0)
+
+
+class AimBlindController:
+    """An SSM controller whose re-plans miss their aims: every re-plan repeats the last
+    command, as a planner that cannot reach what it is asked for would."""
+
+    def __init__(self, model: ToyLinearModel) -> None:
+        self.inner = controller_for(model)
+        self.method, self.n_state = "ssm", 2
+        self.control_period_s = PERIOD_S
+        self.plans = 0
+
+    def simulate(self, x0, pressures_kpa, u_start_kpa):
+        return self.inner.simulate(x0, pressures_kpa, u_start_kpa)
+
+    def workspace(self, x):
+        return self.inner.workspace(x)
+
+    def plan(self, x0, target, steps, *, u_prev_kpa=None):
+        self.plans += 1
+        if self.plans == 1:
+            return self.inner.plan(x0, target, steps, u_prev_kpa=u_prev_kpa)
+        held = np.repeat(np.asarray(u_prev_kpa, float)[None], steps, axis=0)
+        return Plan(held, self.simulate(x0, held, u_prev_kpa))
+
+
+def test_the_guard_falls_back_to_the_open_loop_plan_when_a_replan_misses_its_aim() -> None:
+    model = ToyLinearModel()
+    plant = ToyLinearModel(B=model.B * 1.25)
+    target = Target(20.0, 15.0)
+    open_loop = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30)
+    rig = FakeRig(plant)
+    guarded = run_open_loop_trial(rig, AimBlindController(model), target, 30, imaging_budget=8,
+                                  guard=ImageGuard(max_plan_miss_mm=2.0))
+    assert guarded.guard_fired_at == imaging_steps(30, 8)[0]
+    assert guarded.images_used == 1 and len(guarded.disturbances) == 1
+    assert sum(s.phase == "image" for s in guarded.samples) == 1  # no more images
+    np.testing.assert_allclose(rig.commands[-1], open_loop.plan.pressures_kpa[-1])
+    assert np.abs(np.diff(np.vstack([np.zeros(2), rig.commands]), axis=0)).max() <= 20 + 1e-9
+    assert guarded.error_mm == pytest.approx(open_loop.error_mm, abs=0.05)
+    unguarded = run_open_loop_trial(FakeRig(plant), AimBlindController(model), target, 30,
+                                    imaging_budget=8)
+    assert unguarded.guard_fired_at is None and unguarded.images_used == 8
+
+
+def test_the_guard_fires_when_the_estimates_grow_and_leaves_a_good_loop_alone() -> None:
+    model = ToyLinearModel()
+    good = run_open_loop_trial(FakeRig(ToyLinearModel(B=model.B * 1.25)), controller_for(model),
+                               Target(20.0, 15.0), 30, imaging_budget=8,
+                               guard=ImageGuard(max_plan_miss_mm=2.0))
+    assert good.guard_fired_at is None and good.error_mm < 0.2
+    guard = ImageGuard(growth=1.0, floor_mm=0.5)
+    assert not guard.estimates_grew([np.array([3.0, 0.0])])
+    assert not guard.estimates_grew([np.array([3.0, 0.0]), np.array([0.0, -3.4])])
+    assert guard.estimates_grew([np.array([3.0, 0.0]), np.array([0.0, -3.6])])
+    with pytest.raises(ConfigError, match="max_plan_miss_mm"):
+        ImageGuard(max_plan_miss_mm=0.0)
+
+
+def test_a_dither_approach_ends_on_the_plans_final_pressure_within_the_rate() -> None:
+    model = ToyLinearModel()
+    rig = FakeRig(model)
+    approach = Approach(dither_kpa=10.0, swings=6)
+    result = run_open_loop_trial(rig, controller_for(model), Target(20.0, 15.0), 30,
+                                 approach=approach)
+    dither = [s.p_cmd_kpa for s in result.samples if s.phase == "approach"]
+    assert len(dither) == 6 and len(rig.commands) == 36
+    np.testing.assert_allclose(dither[-1], result.plan.pressures_kpa[-1])
+    offsets = np.array(dither) - result.plan.pressures_kpa[-1]
+    assert np.all(np.sign(offsets[:-1:2]) >= 0) and np.all(np.sign(offsets[1:-1:2]) <= 0)
+    assert np.abs(np.diff(np.array(rig.commands), axis=0)).max() <= 20.0 + 1e-9
+    assert result.error_mm < 0.05  # a linear plant forgets the dither
+    assert len(Approach().pressures(np.ones(2), SafetyLimits(), PERIOD_S)) == 0
