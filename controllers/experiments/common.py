@@ -24,6 +24,7 @@ from controllers.control import (
     Approach,
     Controller,
     ImageGuard,
+    Plan,
     StableDetector,
     Target,
     TrialResult,
@@ -133,6 +134,38 @@ def attempt(session: RigSession, controller: Controller, target: Target, steps: 
                                      guard=guard)
     return Attempt(experiment, controller.method, target_id, index, target, imaging_budget,
                    status, scored_against(result, target), aim)
+
+
+class _Replay:
+    """A controller that plans nothing: it hands out one recorded plan (open-loop replay)."""
+
+    def __init__(self, controller: Controller, plan: Plan) -> None:
+        self.method = controller.method
+        self.n_state = controller.n_state
+        self.control_period_s = controller.control_period_s
+        self._controller, self._plan = controller, plan
+
+    def simulate(self, x0: np.ndarray, pressures_kpa: np.ndarray,
+                 u_start_kpa: np.ndarray) -> np.ndarray:
+        return self._controller.simulate(x0, pressures_kpa, u_start_kpa)
+
+    def plan(self, x0: np.ndarray, target: Target, steps: int, *,
+             u_prev_kpa: np.ndarray | None = None) -> Plan:
+        return self._plan
+
+
+def replay_open_loop(session: RigSession, controller: Controller, done: Attempt,
+                     approach: Approach = DEFAULT_APPROACH) -> TrialResult:
+    """The open-loop twin of an attempt: its first plan applied again from rest, no images.
+
+    An attempt with images starts from that plan and departs from it at its first image, so
+    the twin shows what the images (and a guard's fallback) changed, free of the planner's
+    own sensitivity to the starting image.
+    """
+    settle(session, np.zeros(session.n_inputs))
+    result = run_open_loop_trial(session, _Replay(controller, done.result.plan), done.aimed_at,
+                                 len(done.result.plan.pressures_kpa), approach=approach)
+    return scored_against(result, done.target)
 
 
 def scored_against(result: TrialResult, target: Target) -> TrialResult:

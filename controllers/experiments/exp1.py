@@ -34,6 +34,7 @@ from controllers.experiments.common import (
     attempt,
     plot_errors,
     plot_positions,
+    replay_open_loop,
     sample_callback,
     settle,
     write_csv,
@@ -60,6 +61,7 @@ class Exp1Config:
     target_pressure_kpa: tuple[float, float] = (5.0, 55.0)
     approach: Approach = DEFAULT_APPROACH
     guard: ImageGuard = DEFAULT_GUARD
+    replay_twins: bool = False  # replay each imaged attempt's first plan open loop too
 
     def __post_init__(self) -> None:
         if self.n_targets < 1 or self.steps < 1 or not self.imaging_budgets:
@@ -113,6 +115,10 @@ def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir
                                target_id=i, index=1, imaging_budget=budget,
                                on_sample=sample_callback(on_sample, begun),
                                approach=config.approach, guard=config.guard)
+                if config.replay_twins and budget > 0:
+                    twin = replay_open_loop(session, controller, item, config.approach)
+                    item.extra.update(twin_error_mm=twin.error_mm,
+                                      guard_fired_at=item.result.guard_fired_at)
                 writer.write(item)
                 outcome.attempts.append(item)
                 if progress is not None:
@@ -136,6 +142,11 @@ def write_exp1_report(outcome: Exp1Outcome, out_dir: Path, config: Exp1Config,
         rows = [table1_row(m, [a.result.error_mm for a in mine if a.method == m])
                 for m in _methods(mine)]
         lines += [f"## Table I, imaging budget k = {budget}", "", format_table1(rows), ""]
+    twins = [a for a in outcome.attempts if "twin_error_mm" in a.extra]
+    if twins:
+        lines += ["## Imaged attempts against their open-loop twins", "",
+                  "The twin replays the attempt's first plan open loop from rest (no images).",
+                  "", format_twin_table(twins), ""]
     lines += ["## Paper (Table I, real rig)", "",
               "| method | AVG (mm) | STD (mm) | MAX (mm) | Acc(1.5 mm) | Acc(3.5 mm) |",
               "| --- | --- | --- | --- | --- | --- |"]
@@ -157,6 +168,22 @@ def write_exp1_report(outcome: Exp1Outcome, out_dir: Path, config: Exp1Config,
     files["report"] = out_dir / "report.md"
     files["report"].write_text("\n".join(lines), encoding="utf-8")
     return files
+
+
+def format_twin_table(attempts: Sequence[Attempt]) -> str:
+    """Per k and method: mean error, the twins' mean, the worst excess over the twin, and how
+    often the image guard fired."""
+    lines = ["| k | method | n | AVG (mm) | twin AVG (mm) | worst excess over twin (mm) | "
+             "guard fired |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for budget in dict.fromkeys(a.imaging_budget for a in attempts):
+        for m in _methods([a for a in attempts if a.imaging_budget == budget]):
+            mine = [a for a in attempts if a.imaging_budget == budget and a.method == m]
+            err = np.array([a.result.error_mm for a in mine])
+            twin = np.array([a.extra["twin_error_mm"] for a in mine])
+            fired = sum(a.result.guard_fired_at is not None for a in mine)
+            lines.append(f"| {budget} | {m} | {len(mine)} | {err.mean():.2f} | {twin.mean():.2f} "
+                         f"| {float((err - twin).max()):+.2f} | {fired} |")
+    return "\n".join(lines)
 
 
 def _methods(attempts: Sequence[Attempt]) -> list[str]:

@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
 from controllers.models.base import LiftedLinearModel
+from controllers.mpc.equilibrium import equilibrium_target
 from controllers.mpc.qp import CondensedQP, CostWeights, condense
 from controllers.mpc.solver import QPSolver, SolveResult
 from hardware.errors import ConfigError
@@ -50,6 +52,7 @@ class MPCSettings:
     increment_weight: float = 1e-3
     rate_limited: bool = True
     monotone: bool = False
+    target: Literal["lift", "equilibrium"] = "lift"
     eps: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -63,6 +66,8 @@ class MPCSettings:
         if self.input_weight + self.increment_weight <= 0:
             raise ConfigError("MPC input_weight or increment_weight must be positive so that "
                               "the QP is strictly convex")
+        if self.target not in ("lift", "equilibrium"):
+            raise ConfigError(f"MPC target must be 'lift' or 'equilibrium', got {self.target!r}")
         if self.monotone and not self.rate_limited:
             raise ConfigError("a monotone MPC plan constrains the increments, which only a "
                               "rate-limited plan has rows for")
@@ -150,6 +155,7 @@ class LiftedMPC:
             # NINK's u_tilde is no pressure: its rate is limited after decoding (_to_pressure).
             self.max_step = None
         z_spread, x_spread = self._spreads(state_samples)
+        self.state_spread = x_spread
         readout = model.linear_readout
         s = self.settings
         if s.readout_weight > 0 and readout is None:
@@ -202,6 +208,22 @@ class LiftedMPC:
         """
         x_des = np.asarray(x_des, dtype=float).reshape(self.model.n_state)
         return self.qp.target_term(self.model.lift_held(x_des, u_des), x_des)
+
+    def lifted_target(self, x_des: np.ndarray, u_des: np.ndarray | None
+                      ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(z_des, the target's pressure): gamma(x_des) and u_des as given ("lift"), or the
+        model's fixed point at x_des and its pressure ("equilibrium", refined from u_des)."""
+        x_des = np.asarray(x_des, dtype=float).reshape(self.model.n_state)
+        if self.settings.target == "lift":
+            return self.model.lift_held(x_des, u_des), u_des
+        if u_des is None:
+            raise ConfigError("an equilibrium target needs the target's pressure (u_des_kpa)")
+        if self.model.input_is_linear:
+            low, high = self.low, self.high
+        else:
+            low = np.full(self.model.n_input, self.limits.min_pressure_kpa)
+            high = np.full(self.model.n_input, self.limits.max_pressure_kpa)
+        return equilibrium_target(self.model, x_des, u_des, low, high, self.state_spread)
 
     def solve_step(
         self, q_target: np.ndarray, z: np.ndarray, v_prev: np.ndarray,
@@ -271,8 +293,9 @@ class LiftedMPC:
                   else np.asarray(u_prev_kpa, dtype=float).reshape(m))
         v_prev = (u_prev if self.model.input_is_linear
                   else np.clip(self.model.encode_input(x, u_prev), self.low, self.high))
-        q_target = self.target_term(x_des, u_des_kpa)
-        monotone = self._monotone(u_prev, u_des_kpa)
+        z_des, u_des = self.lifted_target(x_des, u_des_kpa)
+        q_target = self.qp.target_term(z_des, np.asarray(x_des, dtype=float).reshape(n))
+        monotone = self._monotone(u_prev, u_des)
         warm: np.ndarray | None = None
         pressures = np.empty((steps, m))
         states = np.empty((steps + 1, n))

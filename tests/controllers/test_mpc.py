@@ -266,3 +266,21 @@ def test_a_monotone_plan_needs_the_target_pressure_and_rate_rows() -> None:
         MPCSettings(monotone=True, rate_limited=False)
     with pytest.raises(ConfigError, match="u_des_kpa"):
         make_mpc(ToyLinearModel(), monotone=True).plan(np.zeros(2), np.ones(2), 3)
+
+
+@pytest.mark.parametrize("model", [ToyLinearModel(), ToyNonlinearInputModel()])
+def test_an_equilibrium_target_finds_the_pressure_that_holds_the_target(model) -> None:
+    u_star = np.array([24.0, 18.0])
+    x = np.zeros(2)
+    for _ in range(300):  # the model's fixed point at u_star
+        x = model.A @ x + model.B @ model.encode_input(x, u_star)
+    mpc = make_mpc(model, target="equilibrium")
+    z_des, u_des = mpc.lifted_target(x, u_star + np.array([5.0, -4.0]))  # a poor guess
+    np.testing.assert_allclose(u_des, u_star, atol=1e-3)
+    np.testing.assert_allclose(z_des, model.lift(x), atol=1e-3)
+    plan = mpc.plan(np.zeros(2), x, 40, u_des_kpa=u_star + 3.0)
+    np.testing.assert_allclose(plan.pressures_kpa[-1], u_star, atol=0.5)
+    with pytest.raises(ConfigError, match="u_des_kpa"):
+        mpc.plan(np.zeros(2), x, 3)
+    with pytest.raises(ConfigError, match="target"):
+        MPCSettings(target="nowhere")

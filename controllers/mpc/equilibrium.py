@@ -1,0 +1,65 @@
+"""The model's own steady state at a target: the lifted state the MPC should aim at.
+
+Eq. 13 aims the lifted state at gamma(x_des), the lift of the target. That is a state the
+lifted linear dynamics need not be able to hold: a learned encoder's image of x_des is not,
+in general, a fixed point z = A z + B u_tilde for any pressure, so the plan that minimises
+the distance to it can end elsewhere, and once the plan ends the model (and the catheter)
+settles where the final pressure says. The error budget measured this "planning" part at
+0.3 to 2.4 mm for the neural models (docs/results.md).
+
+The alternative aims at a fixed point of the model instead: the pressure u whose settled
+state decodes to the target, found by Gauss-Newton from the workspace's interpolated
+pressure, and the lifted state the model settles in under u (``settle_steps`` steps in the
+lifted space from the target held under u, as every prediction runs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.models.base import LiftedLinearModel
+
+SETTLE_STEPS = 200
+NEWTON_STEPS = 4
+FD_STEP_KPA = 0.5
+
+
+def settled_lift(model: LiftedLinearModel, x_start: np.ndarray, u_kpa: np.ndarray,
+                 steps: int = SETTLE_STEPS) -> np.ndarray:
+    """Lifted states (B, N) after holding u_kpa (B, m) for `steps` from x_start (n,) held
+    under it."""
+    u = np.atleast_2d(u_kpa)
+    x = np.tile(np.ravel(x_start), (len(u), 1))
+    z = model.lift_held(x, u)
+    A_T, B_T = model.A.T, model.B.T
+    if model.input_is_linear:
+        forced = u @ B_T
+        for _ in range(steps):
+            z = z @ A_T + forced
+        return z
+    for _ in range(steps):
+        z = z @ A_T + model.encode_input(model.decode_state(z), u) @ B_T
+    return z
+
+
+def equilibrium_target(model: LiftedLinearModel, x_des: np.ndarray, u_guess_kpa: np.ndarray,
+                       low_kpa: np.ndarray, high_kpa: np.ndarray,
+                       scale: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(z_des (N,), u_des (m,)): the settled lifted state of the pressure (inside low..high)
+    whose settled state is nearest to x_des, in units of `scale` per state (default 1).
+
+    Gauss-Newton on the model's settled map with central finite differences; each step is
+    one batched settle of 2 m + 1 pressures. Starts from the workspace's guess.
+    """
+    x_des = np.ravel(x_des).astype(float)
+    w = np.ones_like(x_des) if scale is None else 1.0 / np.asarray(scale, dtype=float)
+    m = len(u_guess_kpa)
+    u = np.clip(np.asarray(u_guess_kpa, dtype=float), low_kpa, high_kpa)
+    for _ in range(NEWTON_STEPS):
+        probes = np.vstack([u, u + FD_STEP_KPA * np.eye(m), u - FD_STEP_KPA * np.eye(m)])
+        x = model.decode_state(settled_lift(model, x_des, probes))
+        r = (x[0] - x_des) * w
+        J = ((x[1: m + 1] - x[m + 1:]) / (2 * FD_STEP_KPA) * w).T      # (n, m)
+        du, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        u = np.clip(u + du, low_kpa, high_kpa)
+    return settled_lift(model, x_des, u[None])[0], u
