@@ -31,8 +31,11 @@ class MPCController(Controller):
 
     def mpc(self, rest_state: np.ndarray) -> LiftedMPC:
         if self._mpc is None:
+            workspace = self.workspace(rest_state)
             self._mpc = LiftedMPC(self.model, self.limits, self.control_period_s, self.settings,
-                                  state_samples=self.workspace(rest_state).samples)
+                                  state_samples=workspace.samples,
+                                  input_samples=workspace.pressures_kpa.reshape(
+                                      -1, self.model.n_input))
         return self._mpc
 
     def simulate(self, x0: np.ndarray, pressures_kpa: np.ndarray,

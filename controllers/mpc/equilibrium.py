@@ -22,6 +22,8 @@ from controllers.models.base import LiftedLinearModel
 SETTLE_STEPS = 200
 NEWTON_STEPS = 4
 FD_STEP_KPA = 0.5
+MAX_STEP_KPA = 8.0
+HALVINGS = 5
 
 
 def settled_lift(model: LiftedLinearModel, x_start: np.ndarray, u_kpa: np.ndarray,
@@ -48,18 +50,31 @@ def equilibrium_target(model: LiftedLinearModel, x_des: np.ndarray, u_guess_kpa:
     """(z_des (N,), u_des (m,)): the settled lifted state of the pressure (inside low..high)
     whose settled state is nearest to x_des, in units of `scale` per state (default 1).
 
-    Gauss-Newton on the model's settled map with central finite differences; each step is
-    one batched settle of 2 m + 1 pressures. Starts from the workspace's guess.
+    Gauss-Newton on the model's settled map with central finite differences, each step
+    limited to ``MAX_STEP_KPA`` and halved until the residual falls (the map is flat in the
+    dead band, where a plain step would leap to a corner); each step is one batched settle
+    of 2 m + 1 pressures. Starts from the workspace's guess and never ends worse than it.
     """
     x_des = np.ravel(x_des).astype(float)
     w = np.ones_like(x_des) if scale is None else 1.0 / np.asarray(scale, dtype=float)
     m = len(u_guess_kpa)
+
+    def residual(u: np.ndarray) -> np.ndarray:
+        return (model.decode_state(settled_lift(model, x_des, u[None]))[0] - x_des) * w
+
     u = np.clip(np.asarray(u_guess_kpa, dtype=float), low_kpa, high_kpa)
+    r = residual(u)
     for _ in range(NEWTON_STEPS):
-        probes = np.vstack([u, u + FD_STEP_KPA * np.eye(m), u - FD_STEP_KPA * np.eye(m)])
-        x = model.decode_state(settled_lift(model, x_des, probes))
-        r = (x[0] - x_des) * w
-        J = ((x[1: m + 1] - x[m + 1:]) / (2 * FD_STEP_KPA) * w).T      # (n, m)
+        probes = np.vstack([u + FD_STEP_KPA * np.eye(m), u - FD_STEP_KPA * np.eye(m)])
+        x = model.decode_state(settled_lift(model, x_des, probes)) * w
+        J = ((x[:m] - x[m:]) / (2 * FD_STEP_KPA)).T                  # (n, m)
         du, *_ = np.linalg.lstsq(J, -r, rcond=None)
-        u = np.clip(u + du, low_kpa, high_kpa)
+        du *= min(1.0, MAX_STEP_KPA / max(float(np.abs(du).max()), 1e-12))
+        for _ in range(HALVINGS):
+            trial = np.clip(u + du, low_kpa, high_kpa)
+            r_trial = residual(trial)
+            if r_trial @ r_trial < r @ r:
+                u, r = trial, r_trial
+                break
+            du = du / 2.0
     return settled_lift(model, x_des, u[None])[0], u

@@ -53,13 +53,14 @@ class MPCSettings:
     rate_limited: bool = True
     monotone: bool = False
     target: Literal["lift", "equilibrium"] = "lift"
+    reference_weight: float = 0.1
     eps: float = 1e-4
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
             raise ConfigError(f"MPC horizon must be at least 1 step, got {self.horizon}")
         weights = ("lifted_weight", "terminal_weight", "readout_weight", "input_weight",
-                   "increment_weight")
+                   "increment_weight", "reference_weight")
         for name in weights:
             if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
                 raise ConfigError(f"MPC {name} must be finite and >= 0, got {getattr(self, name)}")
@@ -137,8 +138,11 @@ class LiftedMPC:
         control_period_s: float,
         settings: MPCSettings | None = None,
         state_samples: np.ndarray | None = None,
+        input_samples: np.ndarray | None = None,
     ) -> None:
-        """`state_samples` (S, n): states spanning the workspace, to scale the weights.
+        """`state_samples` (S, n): states spanning the workspace, to scale the weights, and
+        `input_samples` (S, m), the pressures each is held under (a model with memory lifts
+        a state with its inputs; None: vented).
 
         Without them every lifted coordinate and state has spread 1.
         """
@@ -154,7 +158,7 @@ class LiftedMPC:
         else:
             # NINK's u_tilde is no pressure: its rate is limited after decoding (_to_pressure).
             self.max_step = None
-        z_spread, x_spread = self._spreads(state_samples)
+        z_spread, x_spread = self._spreads(state_samples, input_samples)
         self.state_spread = x_spread
         readout = model.linear_readout
         s = self.settings
@@ -170,6 +174,8 @@ class LiftedMPC:
             Rw=s.input_weight * np.diag(1.0 / u_half**2) / m,
             S=s.increment_weight * np.diag(1.0 / u_half**2) / m,
             terminal=s.terminal_weight,
+            Rref=(s.reference_weight * np.diag(1.0 / u_half**2) / m
+                  if s.target == "equilibrium" else None),
         )
         self.qp: CondensedQP = condense(
             np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float), self.weights,
@@ -193,12 +199,14 @@ class LiftedMPC:
                               "inside the safety limits")
         return low, high
 
-    def _spreads(self, samples: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    def _spreads(self, samples: np.ndarray | None, inputs: np.ndarray | None
+                 ) -> tuple[np.ndarray, np.ndarray]:
         n, N = self.model.n_state, self.model.n_lift
         if samples is None:
             return np.ones(N), np.ones(n)
         X = np.asarray(samples, dtype=float).reshape(-1, n)
-        return self.model.lift(X).std(axis=0), X.std(axis=0)
+        U = None if inputs is None else np.asarray(inputs, dtype=float).reshape(len(X), -1)
+        return self.model.lift_held(X, U).std(axis=0), X.std(axis=0)
 
     # ----------------------------------------------------------------- one step
     def target_term(self, x_des: np.ndarray, u_des: np.ndarray | None = None) -> np.ndarray:
@@ -295,6 +303,11 @@ class LiftedMPC:
                   else np.clip(self.model.encode_input(x, u_prev), self.low, self.high))
         z_des, u_des = self.lifted_target(x_des, u_des_kpa)
         q_target = self.qp.target_term(z_des, np.asarray(x_des, dtype=float).reshape(n))
+        if self.settings.target == "equilibrium":
+            v_des = u_des if self.model.input_is_linear else np.clip(
+                self.model.encode_input(np.asarray(x_des, dtype=float), u_des), self.low,
+                self.high)
+            q_target = q_target + self.qp.reference_term(v_des)
         monotone = self._monotone(u_prev, u_des)
         warm: np.ndarray | None = None
         pressures = np.empty((steps, m))

@@ -10,7 +10,8 @@ current lifted state, the previous input and the target.
 Cost, with stage weights w_i = 1 for i < R and ``terminal`` at i = R (z_0 is fixed):
 
     sum_{i=1..R} w_i [(z_i - z_des)' Q (z_i - z_des) + (C z_i + c - x_des)' W (C z_i + c - x_des)]
-    + sum_{i=0..R-1} [v_i' Rw v_i + (v_i - v_{i-1})' S (v_i - v_{i-1})],   v_{-1} = v_prev.
+    + sum_{i=0..R-1} [v_i' Rw v_i + (v_i - v_{i-1})' S (v_i - v_{i-1})
+                      + (v_i - v_ref)' Rref (v_i - v_ref)],   v_{-1} = v_prev.
 
 OSQP minimises ``1/2 V' P V + q' V`` subject to ``l <= A_c V <= u``.
 """
@@ -28,7 +29,9 @@ class CostWeights:
     """The cost matrices of eq. 13 plus the two documented extras (decoded state, increments).
 
     Q (N, N) lifted; W (n, n) on the readout ``C z + c`` (C (n, N), c (n,)); Rw and S (m, m)
-    on inputs and input increments; ``terminal`` scales the last stage's state terms.
+    on inputs and input increments; Rref (m, m) on the inputs' distance to a reference (the
+    pressure that holds the target; zero by default); ``terminal`` scales the last stage's
+    state terms.
     """
 
     Q: np.ndarray
@@ -38,6 +41,7 @@ class CostWeights:
     Rw: np.ndarray
     S: np.ndarray
     terminal: float = 1.0
+    Rref: np.ndarray | None = None
 
 
 def prediction_matrices(
@@ -79,6 +83,7 @@ class CondensedQP:
     F_zdes: np.ndarray        # (R m, N):  q -= F_zdes z_des
     F_xdes: np.ndarray        # (R m, n):  q -= F_xdes (x_des - c)
     F_vprev: np.ndarray       # (R m, m):  q -= F_vprev v_prev
+    F_vref: np.ndarray        # (R m, m):  q -= F_vref v_ref
     readout_offset: np.ndarray  # c (n,)
     has_rate_rows: bool
 
@@ -89,6 +94,10 @@ class CondensedQP:
     def target_term(self, z_des: np.ndarray, x_des: np.ndarray) -> np.ndarray:
         """The part of q fixed by the target, computed once per plan."""
         return -(self.F_zdes @ z_des) - self.F_xdes @ (x_des - self.readout_offset)
+
+    def reference_term(self, v_ref: np.ndarray) -> np.ndarray:
+        """The part of q fixed by the input reference, computed once per plan."""
+        return -(self.F_vref @ v_ref)
 
     def linear_term(
         self, q_target: np.ndarray, z0: np.ndarray, v_prev: np.ndarray
@@ -139,7 +148,8 @@ def condense(
     Qz = weights.Q + weights.C.T @ weights.W @ weights.C   # per-stage weight on z_i
     Qbar = np.kron(np.diag(stage), Qz)
     D = difference_matrix(horizon, m)
-    Rbar = np.kron(np.eye(horizon), weights.Rw)
+    Rref = np.zeros_like(weights.Rw) if weights.Rref is None else weights.Rref
+    Rbar = np.kron(np.eye(horizon), weights.Rw + Rref)
     Sbar = np.kron(np.eye(horizon), weights.S)
     GtQ = Gamma.T @ Qbar
     H = GtQ @ Gamma + Rbar + D.T @ Sbar @ D
@@ -159,6 +169,7 @@ def condense(
         F_zdes=2.0 * M @ weights.Q,
         F_xdes=2.0 * M @ weights.C.T @ weights.W,
         F_vprev=2.0 * D.T @ Sbar @ E,
+        F_vref=2.0 * np.kron(np.ones((horizon, 1)), Rref),
         readout_offset=np.asarray(weights.c, dtype=float),
         has_rate_rows=rate_rows,
     )
