@@ -15,6 +15,7 @@ import numpy as np
 
 from controllers.evaluation.metrics import ACC_FRACTION, accuracy, rmse, state_range
 from controllers.evaluation.regimes import Predictor, open_loop_predictions, r_step_predictions
+from controllers.models.delay import delay_view
 from hardware.dataset import Dataset
 
 REGIMES = ("r_step", "open_loop")
@@ -136,11 +137,15 @@ def evaluate_models(models: Mapping[str, Predictor], held_out: Dataset, horizon:
         data = held_out.with_states(model.state_columns_)
         model_ranges = np.array([all_ranges.get(c, np.ptp(data.column(c)))
                                  for c in model.state_columns_])
+        # a model with memory predicts from each window's true history (its first states)
+        predictor, scored = delay_view(model, data)
+        n = len(model.state_columns_)
         for regime in REGIMES:
             if regime == "r_step":
-                true, pred = r_step_predictions(model, data, horizon)
+                true, pred = r_step_predictions(predictor, scored, horizon)
             else:
-                true, pred = open_loop_predictions(model, data)
+                true, pred = open_loop_predictions(predictor, scored)
+            true, pred = true[:, :n], pred[:, :n]
             errs, accs = rmse(true, pred), accuracy(true, pred, model_ranges)
             rows += [MetricRow(name, regime, s, float(e), float(a), float(g), len(true))
                      for s, e, a, g in zip(model.state_columns_, errs, accs, model_ranges,

@@ -188,6 +188,15 @@ class DelayEmbedded(LiftedLinearModel):
         return model
 
 
+def delay_view(model: Any, dataset: Dataset) -> tuple[Any, Dataset]:
+    """(predictor, data) to score `model` on `dataset`: a delay model's inner model on the
+    delay-embedded data, so that every window starts from its true history (its first n
+    predicted states are the physical ones); any other model as it is."""
+    if isinstance(model, DelayEmbedded):
+        return model.inner, embed_dataset(dataset, model.delays)
+    return model, dataset
+
+
 def is_delay_manifest(manifest: dict[str, Any]) -> bool:
     """Whether an artifact's manifest describes a delay-embedded model."""
     lifting = manifest.get("lifting")

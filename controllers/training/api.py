@@ -108,10 +108,11 @@ def train_model(
         raise ConfigError(f"unknown model kind {kind!r}; choose one of {MODEL_KINDS}")
     config = resolve_config(preset, **overrides)
     preset_name = preset if isinstance(preset, str) else "custom"
-    physical = dataset.with_states(state_columns) if state_columns else dataset
-    delays = config.delays if kind != "pcc" else 0  # PCC is static: no memory to give it
-    data = embed_dataset(physical, delays) if delays else physical
+    data = dataset.with_states(state_columns) if state_columns else dataset
     fit_set, test = data.split_by_trial()
+    delays = config.delays if kind != "pcc" else 0  # PCC is static: no memory to give it
+    if delays:  # the models learn the delay-embedded states (controllers/models/delay.py)
+        fit_set = embed_dataset(fit_set, delays)
     started = time.perf_counter()
     history: list[dict[str, Any]] = []
     best_epoch = None
@@ -124,20 +125,18 @@ def train_model(
             train, val = fit_set, None
         model, history, best_epoch = train_neural(
             kind, train, val, config, seed, progress,
-            input_state_dims=physical.n_state if delays else None)
+            input_state_dims=data.n_state if delays else None)
     else:
         train = fit_set
         model = {"mbkm": lambda: MonomialKoopman(degree=config.monomial_degree,
                                                  ridge=config.ridge),
                  "ssm": lambda: LinearStateSpace(ridge=config.ridge),
                  "pcc": PCCModel}[kind]().fit(train)
+    if delays:
+        model = DelayEmbedded(model, delays, data.state_columns, data.input_columns)
     wall = time.perf_counter() - started
     result = evaluate_models({kind: model}, test, config.horizon)
-    # a delay model is scored on its true histories; only the physical states are reported
-    metrics = {regime: {s: v for s, v in states.items() if s in physical.state_columns}
-               for regime, states in result.metrics_of(kind).items()}
-    if delays:
-        model = DelayEmbedded(model, delays, physical.state_columns, physical.input_columns)
+    metrics = result.metrics_of(kind)
     report = TrainReport(kind, preset_name, config, seed, wall, train.trial_ids(), val_ids,
                          test.trial_ids(), metrics, history, best_epoch)
     model.provenance = {

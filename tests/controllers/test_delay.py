@@ -101,3 +101,13 @@ def test_a_delay_model_plans_through_the_mpc(delay_models) -> None:
 def test_a_wrapper_refuses_an_inner_model_of_the_wrong_size(delay_models) -> None:
     with pytest.raises(ConfigError, match="coordinates"):
         DelayEmbedded(delay_models["ssm"].inner, 1, ("x_mm", "y_mm"), ("p1", "p2"))
+
+
+def test_a_delay_model_is_scored_on_its_true_histories(delay_models, position_dataset) -> None:
+    from controllers.evaluation.report import evaluate_models
+
+    model = delay_models["ssm"]
+    _, test = position_dataset.split_by_trial()
+    metrics = evaluate_models({"ssm": model}, test, 20).metrics_of("ssm")
+    assert metrics == {k: v for k, v in model.provenance["metrics"].items() if k != "horizon"}
+    assert set(metrics["r_step"]) == {"x_mm", "y_mm"}
