@@ -3,6 +3,14 @@
 This is the only module that builds the simulator's internals. `open_session` uses it for the
 "simulated" backend and then drives it exactly like the real rig: over a serial device path
 and through camera frames read by the real tracker.
+
+Clock: the bench starts **paused** (the firmware's ticked clock, and nobody ticks), runs
+ticked while a job holds the session's claim, and in real time once a claim has ended, so
+a vent, a leak or a creep shows between jobs as on the real rig. Starting paused keeps a
+seeded script that opens a session and claims it at once bit-identical run to run: no wall
+time enters the plant before its first claim ends. (The firmware's sensor reads come from
+its control loop's samples, so the driver's keepalive and status polls draw nothing from
+the seeded noise streams either.)
 """
 
 from __future__ import annotations
@@ -14,8 +22,10 @@ import numpy as np
 
 from hardware.camera import CameraCalibration, MarkerTracker
 from hardware.camera.simulated import SimCameraConfig, SimulatedCamera
-from hardware.firmware import FirmwareEmulator
+from hardware.firmware import ClockMode, FirmwareEmulator
+from hardware.limits import SafetyLimits
 from hardware.plant import PlantConfig, SimulatedPlant, load_plant_config
+from hardware.protocol import DEFAULT_WATCHDOG_MS
 from hardware.stage import LinearStage, StageConfig
 from hardware.version import software_version
 
@@ -38,19 +48,35 @@ class SimulatedBench:
     def build(cls, config) -> SimulatedBench:
         """Build from a RigConfig: one seed, split into independent SeedSequence streams."""
         plant_config = load_plant_config(config.plant_config_path)
-        plant_seed, camera_seed = np.random.SeedSequence(config.seed).spawn(2)
-        plant = SimulatedPlant(plant_config, plant_seed)
-        stage = LinearStage(StageConfig())
-        firmware = FirmwareEmulator(plant, stage, config.limits)
+        firmware = build_firmware(plant_config, config.seed, config.limits)
+        plant = firmware.plant
         port = firmware.start()
         try:
-            camera = SimulatedCamera(plant.backbone_mm, SimCameraConfig(), camera_seed)
+            camera = SimulatedCamera(plant.backbone_mm, SimCameraConfig(), camera_seed(
+                config.seed))
             calibration = camera.calibrate()
         except Exception:
             firmware.stop()
             raise
-        log.info("simulated bench on %s (seed %d)", port, config.seed)
+        log.info("simulated bench on %s (seed %d), paused until a claim ends", port,
+                 config.seed)
         return cls(plant_config, config.seed, plant, firmware, camera, calibration, port)
+
+    @property
+    def ticked(self) -> bool:
+        """True while time advances only by TICK (paused, or a claim is held)."""
+        return self.firmware.clock_mode is ClockMode.TICKED
+
+    def clock_s(self) -> float:
+        return self.firmware.clock_s
+
+    def hold(self) -> None:
+        """A claim began: time advances only by TICK, faster than real time."""
+        self.firmware.set_clock_mode(ClockMode.TICKED)
+
+    def release(self) -> None:
+        """The claim ended: the bench runs in real time until the next one."""
+        self.firmware.set_clock_mode(ClockMode.REAL)
 
     def backbone_mm(self) -> np.ndarray:
         return self.plant.backbone_mm()
@@ -66,6 +92,22 @@ class SimulatedBench:
 
     def close(self) -> None:
         self.firmware.stop()
+
+
+def build_firmware(plant_config: PlantConfig, seed: int, limits: SafetyLimits, *,
+                   watchdog_ms: int = DEFAULT_WATCHDOG_MS,
+                   clock_mode: ClockMode = ClockMode.TICKED,
+                   on_vent_arrival=None) -> FirmwareEmulator:
+    """Plant, stage and firmware of one seed: the bench's, and the standalone emulator's."""
+    plant_seed = np.random.SeedSequence(seed).spawn(2)[0]
+    plant = SimulatedPlant(plant_config, plant_seed)
+    return FirmwareEmulator(plant, LinearStage(StageConfig()), limits, watchdog_ms=watchdog_ms,
+                            clock_mode=clock_mode, on_vent_arrival=on_vent_arrival)
+
+
+def camera_seed(seed: int) -> np.random.SeedSequence:
+    """The camera's stream of `seed` (independent of the plant's)."""
+    return np.random.SeedSequence(seed).spawn(2)[1]
 
 
 def plant_tracking_errors(n_poses: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -36,12 +36,25 @@ class StageBusyError(DeviceError):
     """The stage is homing and cannot take another motion command."""
 
 
+class SensorFaultError(DeviceError):
+    """A chamber's pressure sensor cannot be read (ERR 10); the firmware vents and latches."""
+
+
 class DeviceTimeoutError(ConsoleError, TimeoutError):
     """The device did not answer before the deadline (after the configured retries)."""
 
 
 class DeviceConnectionError(ConsoleError, ConnectionError):
     """The serial port or camera cannot be opened or was lost."""
+
+
+class CameraUnavailableError(DeviceConnectionError):
+    """The session has no camera (a serial rig configured without one): no pose to measure."""
+
+
+class FirmwareRestartedError(DeviceConnectionError):
+    """The firmware's clock went back: it restarted (reset, brown-out, port reopened), so its
+    targets are zero, its valves open and its stage unhomed, whatever the host last sent."""
 
 
 class MarkerNotFoundError(ConsoleError, RuntimeError):

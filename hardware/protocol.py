@@ -18,12 +18,14 @@ from enum import IntEnum, StrEnum
 
 from hardware.errors import ConsoleError, ProtocolError
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_REQUEST_BYTES = 96  # the Arduino's receive buffer, newline included
 MAX_REPLY_BYTES = 192
 SEQ_MIN, SEQ_MAX = 1, 9999
 UNTRUSTED_SEQ = 0
 MAX_TICK_MS = 1_000  # one TICK stays short, so a VENT from another thread waits little
+WATCHDOG_MS_MIN, WATCHDOG_MS_MAX = 1, 60_000
+DEFAULT_WATCHDOG_MS = 2_000
 
 
 class LineError(ProtocolError):
@@ -48,9 +50,11 @@ class CommandArgumentError(ConsoleError, ValueError):
 
 
 class Verb(StrEnum):
-    """Every command the firmware knows. TICK exists only on the simulator."""
+    """Every command the firmware knows. TICK exists only on the simulator (the real firmware
+    answers it with UNKNOWN_COMMAND)."""
 
     VERSION = "VERSION"
+    LIMITS = "LIMITS"
     STATUS = "STATUS"
     PSET = "PSET"
     PREAD = "PREAD"
@@ -74,6 +78,16 @@ class ErrorCode(IntEnum):
     BUSY = 7
     NOT_HOMED = 8
     INTERNAL = 9
+    SENSOR_FAULT = 10
+
+
+class LatchReason(StrEnum):
+    """Why the e-stop latch is set (STATUS's `latch_reason` word)."""
+
+    NONE = "none"
+    ESTOP = "estop"  # a VENT request
+    WATCHDOG = "watchdog"  # no valid request for watchdog_ms while energised
+    SENSOR = "sensor"  # the control loop could not read a pressure sensor
 
 
 def _crc8_table() -> tuple[int, ...]:
@@ -275,20 +289,48 @@ class Request:
 
 @dataclass(frozen=True, slots=True)
 class FirmwareInfo:
-    """VERSION: who answers, which protocol it speaks, and how many chambers it drives."""
+    """VERSION: who answers, which protocol it speaks, how many chambers it drives, and the
+    watchdog's timeout (ms of silence while energised before it vents and latches)."""
 
     firmware_id: str
     protocol_version: int
     n_chambers: int
+    watchdog_ms: int
 
     def to_words(self) -> tuple[str, ...]:
-        return (self.firmware_id, str(self.protocol_version), str(self.n_chambers))
+        return (self.firmware_id, str(self.protocol_version), str(self.n_chambers),
+                str(self.watchdog_ms))
 
     @classmethod
     def from_words(cls, values: Sequence[str]) -> FirmwareInfo:
-        expect_count(values, 3, "VERSION reply")
+        expect_count(values, 4, "VERSION reply")
         return cls(values[0], parse_int(values[1], "protocol_version", 1, 999),
-                   parse_int(values[2], "n_chambers", 1, 8))
+                   parse_int(values[2], "n_chambers", 1, 8),
+                   parse_int(values[3], "watchdog_ms", WATCHDOG_MS_MIN, WATCHDOG_MS_MAX))
+
+
+@dataclass(frozen=True, slots=True)
+class FirmwareLimits:
+    """LIMITS: the firmware's hard, compiled-in limits (kPa gauge, mm step-counter frame)."""
+
+    min_pressure_kpa: float
+    max_pressure_kpa: float
+    stage_min_mm: float
+    stage_max_mm: float
+
+    def to_words(self) -> tuple[str, ...]:
+        return (format_number(self.min_pressure_kpa, KPA_DECIMALS),
+                format_number(self.max_pressure_kpa, KPA_DECIMALS),
+                format_number(self.stage_min_mm, MM_DECIMALS),
+                format_number(self.stage_max_mm, MM_DECIMALS))
+
+    @classmethod
+    def from_words(cls, values: Sequence[str]) -> FirmwareLimits:
+        expect_count(values, 4, "LIMITS reply")
+        return cls(parse_number(values[0], "min_pressure_kpa"),
+                   parse_number(values[1], "max_pressure_kpa"),
+                   parse_number(values[2], "stage_min_mm"),
+                   parse_number(values[3], "stage_max_mm"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -314,7 +356,12 @@ class StageState:
 
 @dataclass(frozen=True, slots=True)
 class FirmwareStatus:
-    """STATUS: latch and stage flags, firmware clock, stage position, m targets, m pressures."""
+    """STATUS: latch and stage flags, firmware clock, stage position, m targets, m pressures,
+    then the vent valves' state, the latch's reason and the failed-sensor bit mask.
+
+    Where a sensor failed (its bit set in `sensor_faults`), its pressure repeats the last
+    good reading.
+    """
 
     estop_latched: bool
     stage_homed: bool
@@ -323,6 +370,9 @@ class FirmwareStatus:
     stage_mm: float
     targets_kpa: tuple[float, ...]
     pressures_kpa: tuple[float, ...]
+    vented: bool
+    latch_reason: LatchReason
+    sensor_faults: int
 
     @property
     def n_chambers(self) -> int:
@@ -333,7 +383,8 @@ class FirmwareStatus:
                 str(int(self.stage_moving)), format_number(self.time_s, S_DECIMALS),
                 format_number(self.stage_mm, MM_DECIMALS), str(self.n_chambers),
                 *(format_number(q, KPA_DECIMALS) for q in self.targets_kpa),
-                *(format_number(p, KPA_DECIMALS) for p in self.pressures_kpa))
+                *(format_number(p, KPA_DECIMALS) for p in self.pressures_kpa),
+                str(int(self.vented)), str(self.latch_reason), str(self.sensor_faults))
 
     @classmethod
     def from_words(cls, values: Sequence[str]) -> FirmwareStatus:
@@ -341,8 +392,20 @@ class FirmwareStatus:
             raise MalformedLineError(f"STATUS reply needs 6 fields and a chamber count >= 1: "
                                      f"{' '.join(values)!r}")
         m = int(values[5])
-        expect_count(values, 6 + 2 * m, "STATUS reply")
-        kpa = [parse_number(w, "pressure_kpa") for w in values[6:]]
-        return cls(parse_flag(values[0], "estop"), parse_flag(values[1], "homed"),
+        expect_count(values, 9 + 2 * m, "STATUS reply")
+        kpa = [parse_number(w, "pressure_kpa") for w in values[6:6 + 2 * m]]
+        vented, reason, faults = values[6 + 2 * m:]
+        try:
+            latch_reason = LatchReason(reason)
+        except ValueError as e:
+            raise MalformedLineError(f"field latch_reason must be one of "
+                                     f"{', '.join(LatchReason)}, got {reason!r}") from e
+        estop = parse_flag(values[0], "estop")
+        if estop != (latch_reason is not LatchReason.NONE):
+            raise MalformedLineError(f"STATUS says estop={int(estop)} with latch_reason "
+                                     f"{reason!r}")
+        return cls(estop, parse_flag(values[1], "homed"),
                    parse_flag(values[2], "moving"), parse_number(values[3], "time_s"),
-                   parse_number(values[4], "stage_mm"), tuple(kpa[:m]), tuple(kpa[m:]))
+                   parse_number(values[4], "stage_mm"), tuple(kpa[:m]), tuple(kpa[m:]),
+                   parse_flag(vented, "vented"), latch_reason,
+                   parse_int(faults, "sensor_faults", 0, (1 << m) - 1))

@@ -1,4 +1,4 @@
-"""Byte transports under the driver: a pyserial port, or a replayed exchange for tests.
+"""Byte transports under the driver: a pyserial port, a replayed exchange, a faulty wrapper.
 
 The transport moves lines and knows nothing of the command vocabulary (that is the driver's
 job). `Transport.write_line` and `Transport.read_line` are the one choke point every byte
@@ -9,6 +9,7 @@ never returns short data.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from abc import ABC, abstractmethod
 from collections import deque
@@ -17,7 +18,13 @@ from collections.abc import Iterable
 import serial
 
 from hardware.errors import DeviceConnectionError, DeviceTimeoutError
-from hardware.protocol import MAX_REQUEST_BYTES, MalformedLineError, decode_frame, encode_frame
+from hardware.protocol import (
+    MAX_REPLY_BYTES,
+    MAX_REQUEST_BYTES,
+    MalformedLineError,
+    decode_frame,
+    encode_frame,
+)
 
 log = logging.getLogger(__name__)
 
@@ -248,3 +255,107 @@ class ReplayTransport(Transport):
         if self._pending:
             raise AssertionError(f"{len(self._pending)} listed exchanges never happened, "
                                  f"next: {self._pending[0]!r}")
+
+
+class FaultyTransport(Transport):
+    """Test hook: a real transport with faults injected on demand (nothing in the production
+    path knows about it). Each fault applies to the next reply line(s) read through it:
+
+    - `inject_garbage(data)`: `data` arrives before the next reply (noise on the line);
+    - `drop_replies(n)`: the next n reply lines vanish (the read times out);
+    - `delay_replies(n, by_s)`: the next n replies arrive `by_s` late (after the timeout);
+    - `unplug()`: the port is gone (USB pulled): reads and writes fail and it cannot be
+      reopened until `replug()`.
+    """
+
+    def __init__(self, inner: Transport) -> None:
+        super().__init__(f"faulty {inner.name}")
+        self.inner = inner
+        self._lock = threading.Lock()
+        self._garbage = b""
+        self._drop = 0
+        self._delay: tuple[int, float] = (0, 0.0)
+        self._late: deque[tuple[float, bytes]] = deque()
+        self._unplugged = False
+        self.injected: dict[str, int] = {"garbage": 0, "dropped": 0, "delayed": 0, "unplugged": 0}
+
+    # ----------------------------------------------------------------- faults
+    def inject_garbage(self, data: bytes = b"\x00\xff#~garbage~#\r\n") -> None:
+        with self._lock:
+            self._garbage += data
+            self.injected["garbage"] += 1
+
+    def drop_replies(self, n: int = 1) -> None:
+        with self._lock:
+            self._drop += n
+
+    def delay_replies(self, n: int = 1, by_s: float = 1.0) -> None:
+        with self._lock:
+            self._delay = (n, by_s)
+
+    def unplug(self) -> None:
+        with self._lock:
+            self._unplugged = True
+            self.injected["unplugged"] += 1
+        self.inner.close()
+
+    def replug(self) -> None:
+        with self._lock:
+            self._unplugged = False
+
+    # ----------------------------------------------------------------- Transport
+    @property
+    def is_open(self) -> bool:
+        return not self._unplugged and self.inner.is_open
+
+    def open(self) -> None:
+        if self._unplugged:
+            raise DeviceConnectionError(f"cannot open serial port {self.inner.name!r}: "
+                                        "no such device (unplugged)")
+        self.inner.open()
+        self._buffer.clear()
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def _check_plugged(self) -> None:
+        if self._unplugged:
+            raise DeviceConnectionError(f"serial port {self.inner.name!r} lost: device "
+                                        "unplugged")
+
+    def _write(self, data: bytes) -> None:
+        self._check_plugged()
+        self.inner.write_line(data)
+
+    def _read_chunk(self, deadline: float) -> bytes:
+        while True:
+            self._check_plugged()
+            with self._lock:
+                if self._garbage:
+                    garbage, self._garbage = self._garbage, b""
+                    return garbage
+                if self._late and self._late[0][0] <= time.monotonic():
+                    return self._late.popleft()[1]
+                wake = min(deadline, self._late[0][0]) if self._late else deadline
+            try:
+                line = self.inner.read_line(wake, MAX_REPLY_BYTES)
+            except DeviceTimeoutError:
+                if time.monotonic() >= deadline:
+                    return b""
+                continue
+            with self._lock:
+                if self._drop:
+                    self._drop -= 1
+                    self.injected["dropped"] += 1
+                    continue
+                n, by_s = self._delay
+                if n:
+                    self._delay = (n - 1, by_s)
+                    self.injected["delayed"] += 1
+                    self._late.append((time.monotonic() + by_s, line))
+                    continue
+            return line
+
+    def _drop_input(self) -> None:
+        super()._drop_input()
+        self.inner.discard_input()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import pytest
 
@@ -23,22 +25,37 @@ from hardware.protocol import (
     SEQ_MIN,
     CommandArgumentError,
     FirmwareStatus,
+    LatchReason,
     StageState,
     decode_frame,
     encode_frame,
 )
 from hardware.transport import PORT_LOST, ReplayTransport
 
-HANDSHAKE = ("VERSION", "OK test-fw-1.2 1 2")
+# a long watchdog: the keepalive (every watchdog_ms / 4 of silence) stays out of the listings
+HANDSHAKE = (("VERSION", "OK test-fw-1.2 2 2 60000"),
+             ("LIMITS", "OK 0.000 60.000 -5.0000 40.0000"))
+
+
+_OPENED: list[RigDriver] = []
+
+
+@pytest.fixture(autouse=True)
+def _close_drivers() -> Iterator[None]:
+    """Close every driver a test opened, so no keepalive outlives its test."""
+    yield
+    while _OPENED:
+        _OPENED.pop().close()
 
 
 def open_driver(*exchanges, retries: int = 2, limits: SafetyLimits | None = None
                 ) -> tuple[RigDriver, ReplayTransport]:
-    """A driver opened on a replayed exchange (the VERSION handshake is listed first)."""
-    transport = ReplayTransport([HANDSHAKE, *exchanges])
+    """A driver opened on a replayed exchange (the VERSION + LIMITS handshake first)."""
+    transport = ReplayTransport([*HANDSHAKE, *exchanges])
     driver = RigDriver("replay", limits or SafetyLimits(), timeout_s=0.05, retries=retries,
                        transport=transport)
     driver.open()
+    _OPENED.append(driver)
     return driver, transport
 
 
@@ -49,14 +66,18 @@ def seqs(transport: ReplayTransport) -> list[int]:
 def test_open_learns_the_firmware_and_its_chamber_count() -> None:
     driver, transport = open_driver()
     assert driver.is_open and driver.version() == "test-fw-1.2" and driver.n_chambers == 2
-    assert transport.written == [encode_frame(SEQ_MIN, ("VERSION",), MAX_REQUEST_BYTES)]
+    assert driver.watchdog_ms == 60000
+    assert driver.firmware_limits.max_pressure_kpa == 60.0
+    assert transport.written == [encode_frame(SEQ_MIN, ("VERSION",), MAX_REQUEST_BYTES),
+                                 encode_frame(SEQ_MIN + 1, ("LIMITS",), MAX_REQUEST_BYTES)]
     driver.close()
     assert not driver.is_open and not transport.is_open
     transport.assert_all_used()
 
 
 def test_every_command_has_its_wire_form_and_parsed_reply() -> None:
-    status = FirmwareStatus(False, True, False, 2.5, 10.0, (10.0, 20.5), (9.9, 20.1))
+    status = FirmwareStatus(False, True, False, 2.5, 10.0, (10.0, 20.5), (9.9, 20.1), False,
+                            LatchReason.NONE, 0)
     driver, transport = open_driver(
         ("PSET 10.000 20.500", "OK 10.000 20.500"),
         ("PREAD", "OK 9.900 20.125"),
@@ -66,7 +87,7 @@ def test_every_command_has_its_wire_form_and_parsed_reply() -> None:
         ("STATUS", " ".join(("OK", *status.to_words()))),
         ("VENT", "OK"),
         ("RESET", "OK"),
-        ("TICK 500", "OK 0.500"),
+        ("TICK 500", "OK 3.000"),
     )
     driver.set_pressures_kpa(np.array([10.0, 20.5]))
     np.testing.assert_array_equal(driver.read_pressures_kpa(), [9.9, 20.125])
@@ -76,9 +97,9 @@ def test_every_command_has_its_wire_form_and_parsed_reply() -> None:
     assert driver.status() == status
     driver.vent()
     driver.reset_estop()
-    assert driver.advance_sim_time_s(0.5) == 0.5
+    assert driver.advance_sim_time_s(0.5) == 3.0
     transport.assert_all_used()
-    assert seqs(transport) == list(range(1, 11))
+    assert seqs(transport) == list(range(1, 12))
 
 
 def test_long_waits_go_out_as_several_ticks() -> None:
@@ -99,21 +120,21 @@ def test_bad_waits_are_refused_before_sending(dt_s: float) -> None:
     driver, transport = open_driver()
     with pytest.raises(CommandArgumentError, match="dt_s"):
         driver.advance_sim_time_s(dt_s)
-    assert len(transport.written) == 1
+    assert len(transport.written) == 2
 
 
 def test_stale_replies_are_dropped_and_read_again() -> None:
     stale = encode_frame(SEQ_MIN, ("OK", "55.000", "55.000"))  # the handshake's seq
-    fresh = encode_frame(SEQ_MIN + 1, ("OK", "1.000", "2.000"))
+    fresh = encode_frame(SEQ_MIN + 2, ("OK", "1.000", "2.000"))
     driver, transport = open_driver(("PREAD", stale + fresh))
     np.testing.assert_array_equal(driver.read_pressures_kpa(), [1.0, 2.0])
-    assert len(transport.written) == 2  # no retry was needed
+    assert len(transport.written) == 3  # no retry was needed
 
 
 def test_a_timeout_resends_the_same_line() -> None:
     driver, transport = open_driver(("PREAD", None), ("PREAD", "OK 1.000 2.000"))
     np.testing.assert_array_equal(driver.read_pressures_kpa(), [1.0, 2.0])
-    assert transport.written[1] == transport.written[2]
+    assert transport.written[2] == transport.written[3]
     transport.assert_all_used()
 
 
@@ -162,7 +183,7 @@ def test_a_lost_port_is_reopened_once_and_the_request_resent() -> None:
     driver, transport = open_driver(("PREAD", PORT_LOST), ("PREAD", "OK 1.000 2.000"))
     np.testing.assert_array_equal(driver.read_pressures_kpa(), [1.0, 2.0])
     assert transport.opens == 2
-    assert transport.written[1] == transport.written[2]
+    assert transport.written[2] == transport.written[3]
 
 
 def test_a_port_lost_twice_raises() -> None:
@@ -201,21 +222,21 @@ def test_pressure_targets_beyond_the_limits_are_refused_before_a_byte_is_sent(
     driver, transport = open_driver()
     with pytest.raises(SafetyLimitError):
         driver.set_pressures_kpa(targets)
-    assert len(transport.written) == 1  # only the handshake
+    assert len(transport.written) == 2  # only the handshake
 
 
 def test_the_driver_uses_its_own_limits() -> None:
     driver, transport = open_driver(limits=SafetyLimits(max_pressure_kpa=30.0))
     with pytest.raises(SafetyLimitError, match=r"\[0.0, 30.0\] kPa"):
         driver.set_pressures_kpa([35.0, 0.0])
-    assert len(transport.written) == 1
+    assert len(transport.written) == 2
 
 
 def test_the_wrong_number_of_targets_is_refused_before_sending() -> None:
     driver, transport = open_driver()
     with pytest.raises(CommandArgumentError, match="3 pressure targets given"):
         driver.set_pressures_kpa([1.0, 2.0, 3.0])
-    assert len(transport.written) == 1
+    assert len(transport.written) == 2
 
 
 @pytest.mark.parametrize("x_mm", [-5.5, 40.5, float("nan")])
@@ -223,7 +244,7 @@ def test_stage_targets_beyond_the_limits_are_refused_before_sending(x_mm: float)
     driver, transport = open_driver()
     with pytest.raises(SafetyLimitError):
         driver.move_stage_mm(x_mm)
-    assert len(transport.written) == 1
+    assert len(transport.written) == 2
 
 
 def test_commands_before_open_are_refused() -> None:
@@ -233,9 +254,9 @@ def test_commands_before_open_are_refused() -> None:
 
 
 def test_a_firmware_speaking_another_protocol_is_refused_and_the_port_closed() -> None:
-    transport = ReplayTransport([("VERSION", "OK old-fw 2 2")])
+    transport = ReplayTransport([("VERSION", "OK old-fw 1 2")])  # a version-1 reply
     driver = RigDriver("replay", SafetyLimits(), timeout_s=0.05, transport=transport)
-    with pytest.raises(FirmwareError, match="speaks protocol 2"):
+    with pytest.raises(FirmwareError, match="old-fw speaks protocol 1, this driver 2"):
         driver.open()
     assert not transport.is_open and not driver.is_open
 

@@ -3,8 +3,10 @@ driver talking to it over a real pseudo-terminal."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -21,14 +23,16 @@ from hardware.errors import (
     StageBusyError,
     StageNotHomedError,
 )
-from hardware.firmware import FirmwareEmulator, LineReader
+from hardware.firmware import ClockMode, FirmwareEmulator, LineReader
 from hardware.limits import SafetyLimits
 from hardware.protocol import (
     MAX_REQUEST_BYTES,
     MAX_TICK_MS,
     ErrorCode,
     FirmwareInfo,
+    FirmwareLimits,
     FirmwareStatus,
+    LatchReason,
     Reply,
     Request,
     StageState,
@@ -75,9 +79,22 @@ class FakePlant:
         self.carriage_mm.append(x_mm)
 
 
-def make_firmware(plant: FakePlant | None = None, **stage: float) -> FirmwareEmulator:
+def make_firmware(plant: FakePlant | None = None, *, watchdog_ms: int = 2000,
+                  clock: FakeClock | None = None, clock_mode: ClockMode = ClockMode.TICKED,
+                  **stage: float) -> FirmwareEmulator:
     return FirmwareEmulator(plant or FakePlant(), LinearStage(StageConfig(**stage)),
-                            SafetyLimits(), tick_s=0.01)
+                            SafetyLimits(), tick_s=0.01, watchdog_ms=watchdog_ms,
+                            clock_mode=clock_mode, monotonic=clock or time.monotonic)
+
+
+class FakeClock:
+    """A monotonic clock that moves only when told to."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
 
 
 class Host:
@@ -105,10 +122,19 @@ def host() -> Host:
 
 
 # ----------------------------------------------------------------- commands
-def test_version_names_the_firmware_protocol_and_chambers(host: Host) -> None:
+def test_version_names_the_firmware_protocol_chambers_and_watchdog(host: Host) -> None:
     info = FirmwareInfo.from_words(host.ok("VERSION"))
-    assert info.protocol_version == 1 and info.n_chambers == 2
+    assert info.protocol_version == 2 and info.n_chambers == 2 and info.watchdog_ms == 2000
     assert info.firmware_id.startswith("catheter-sim-fw-")
+    short = Host(make_firmware(watchdog_ms=300))
+    assert FirmwareInfo.from_words(short.ok("VERSION")).watchdog_ms == 300
+
+
+def test_limits_reports_the_firmwares_own_hard_limits(host: Host) -> None:
+    assert FirmwareLimits.from_words(host.ok("LIMITS")) == FirmwareLimits(0.0, 60.0, -5.0, 40.0)
+    own = SafetyLimits(max_pressure_kpa=45.0, stage_min_mm=-2.0, stage_max_mm=30.0)
+    narrow = Host(FirmwareEmulator(FakePlant(), LinearStage(StageConfig()), own))
+    assert FirmwareLimits.from_words(narrow.ok("LIMITS")) == FirmwareLimits(0.0, 45.0, -2.0, 30.0)
 
 
 def test_pset_sets_the_plant_targets_and_status_reports_them(host: Host) -> None:
@@ -145,8 +171,9 @@ def test_vent_latches_until_reset(host: Host) -> None:
     firmware = host.firmware
     host.ok("PSET", "40.000", "40.000")
     host.ok("HOME")
+    vents = firmware.plant.vents  # power-up opened the valves once already
     host.ok("VENT")
-    assert firmware.plant.vents == 1 and firmware.estop_latched
+    assert firmware.plant.vents == vents + 1 and firmware.estop_latched
     assert not firmware.stage.moving and not firmware.stage.homed  # homing interrupted
     for verb, args in (("PSET", ("1.000", "1.000")), ("MOVE", ("1.0",)), ("HOME", ())):
         reply = host.send(verb, *args)
@@ -154,6 +181,7 @@ def test_vent_latches_until_reset(host: Host) -> None:
     assert host.ok("TICK", "100")  # time still passes while latched
     status = FirmwareStatus.from_words(host.ok("STATUS"))
     assert status.estop_latched and status.targets_kpa == (0.0, 0.0)
+    assert status.latch_reason is LatchReason.ESTOP and status.vented
     host.ok("VENT")  # venting again is always allowed
     host.ok("RESET")
     assert host.ok("PSET", "1.000", "2.000") == ("1.000", "2.000")
@@ -228,12 +256,12 @@ def test_unreadable_lines_get_an_error_with_seq_zero(line: bytes, code: ErrorCod
 
 def test_a_handler_bug_is_answered_as_internal_and_the_firmware_goes_on() -> None:
     class BrokenPlant(FakePlant):
-        def sensor_pressures_kpa(self) -> np.ndarray:
-            raise ZeroDivisionError("sensor bus")
+        def set_pressure_targets_kpa(self, targets_kpa: np.ndarray) -> None:
+            raise ZeroDivisionError("pump bus")
 
     host = Host(make_firmware(BrokenPlant()))
-    reply = host.send("PREAD")
-    assert reply.code is ErrorCode.INTERNAL and "ZeroDivisionError: sensor bus" in reply.message
+    reply = host.send("PSET", "1.000", "1.000")
+    assert reply.code is ErrorCode.INTERNAL and "ZeroDivisionError: pump bus" in reply.message
     assert host.ok("VERSION")
 
 
@@ -337,13 +365,35 @@ def test_driver_and_firmware_end_to_end(pty_firmware: tuple[FirmwareEmulator, st
         assert status.stage_homed  # a vent during a move keeps the homing
 
 
-def test_the_firmware_refuses_what_a_driver_with_looser_limits_sends(
-        pty_firmware: tuple[FirmwareEmulator, str]) -> None:
-    loose = SafetyLimits(max_pressure_kpa=100.0)
-    with (RigDriver(pty_firmware[1], loose, timeout_s=2.0) as driver,
-          pytest.raises(SafetyLimitError, match="LIMIT_EXCEEDED")):
-        driver.set_pressures_kpa([80.0, 0.0])
+@pytest.mark.parametrize(
+    ("loose", "match"),
+    [
+        (SafetyLimits(max_pressure_kpa=100.0),
+         "max_pressure_kpa 100.0 is above the firmware's 60.0"),
+        (SafetyLimits(stage_min_mm=-6.0), "stage_min_mm -6.0 is below the firmware's -5.0"),
+        (SafetyLimits(stage_max_mm=41.0), "stage_max_mm 41.0 is above the firmware's 40.0"),
+    ],
+)
+def test_a_driver_with_looser_limits_than_the_firmware_refuses_to_open(
+        pty_firmware: tuple[FirmwareEmulator, str], loose: SafetyLimits, match: str) -> None:
+    driver = RigDriver(pty_firmware[1], loose, timeout_s=2.0)
+    with pytest.raises(SafetyLimitError, match=match):
+        driver.open()
+    assert not driver.is_open
+    with pytest.raises(DeviceConnectionError, match="not open"):
+        driver.set_pressures_kpa([50.0, 0.0])
     np.testing.assert_array_equal(pty_firmware[0].plant.targets_kpa, [0.0, 0.0])
+
+
+def test_a_driver_with_narrower_limits_opens() -> None:
+    firmware = make_firmware()
+    path = firmware.start()
+    try:
+        with RigDriver(path, SafetyLimits(max_pressure_kpa=30.0, stage_min_mm=0.0),
+                       timeout_s=2.0) as driver:
+            driver.set_pressures_kpa([30.0, 0.0])
+    finally:
+        firmware.stop()
 
 
 def test_threads_share_one_driver(pty_firmware: tuple[FirmwareEmulator, str]) -> None:
@@ -382,14 +432,45 @@ def test_a_second_start_is_refused(pty_firmware: tuple[FirmwareEmulator, str]) -
         pty_firmware[0].start()
 
 
+def doc_rows() -> dict[str, str]:
+    """The example table: the request without its CRC -> the reply line, as on the page."""
+    rows = re.findall(r"^\| `([^`]+)`[^|]*\| `([^`]+)` \|$", DOC.read_text(), re.MULTILINE)
+    return {request: reply for request, reply in rows}
+
+
 def test_the_spec_examples_are_what_the_firmware_answers() -> None:
-    rows = dict(re.findall(r"^\| `([^`]+)`[^|]*\| `([^`]+)` \|$", DOC.read_text(), re.MULTILINE))
+    rows = doc_rows()
     firmware = make_firmware()  # fresh: not homed, not latched
-    for request in ("13 PSET 75.000 10.000*30", "15 MOVE 5.0000*7C", "16 FLY*8B",
-                    "3 PREAD*00", "5 HOME*C8", "7 VENT*F6", "14 PSET 1.000 1.000*FD",
-                    "8 RESET*60", "9 TICK 500*B6"):
-        assert firmware.respond(request.encode() + b"\n").decode() == rows[request] + "\n"
+    by_verb = {r.split("*")[0]: r for r in rows}
+
+    def replay(request: str) -> None:
+        line = by_verb[request]
+        assert firmware.respond(line.encode() + b"\n").decode() == rows[line] + "\n", request
+
+    replay("2 LIMITS")
+    for request in ("13 PSET 75.000 10.000", "15 MOVE 5.0000", "16 FLY", "5 HOME", "7 VENT",
+                    "14 PSET 1.000 1.000", "8 RESET", "9 TICK 500"):
+        replay(request)
+    assert firmware.respond(b"3 PREAD*00\n").decode() == rows["3 PREAD*00"] + "\n"
     assert firmware.respond(b"3 PREAD\n").decode() == rows["3 PREAD"] + "\n"
+    firmware.fail_sensor(2)
+    replay("17 PREAD")
+    replay("18 RESET")
+    firmware.restore_sensor(2)
+    firmware.inject_pump_fault()
+    replay("19 PSET 10.000 10.000")
+    firmware.set_clock_mode(ClockMode.REAL)
+    replay("20 TICK 500")
+    # VERSION: the same fields (the id carries the installed software version)
+    version = Reply.decode(rows[by_verb["1 VERSION"]].encode() + b"\n")
+    mine = Reply.decode(firmware.respond(by_verb["1 VERSION"].encode() + b"\n"))
+    assert FirmwareInfo.from_words(version.values) == dataclasses.replace(
+        FirmwareInfo.from_words(mine.values), firmware_id="catheter-sim-fw-0.1.0")
+    # the STATUS examples parse, and the watchdog one says what it shows
+    latched = FirmwareStatus.from_words(Reply.decode(rows[by_verb["4 STATUS"]].encode()
+                                                     + b"\n").values)
+    assert latched.latch_reason is LatchReason.WATCHDOG and latched.vented
+    assert latched.targets_kpa == (0.0, 0.0)
 
 
 class DropsFirstTickReply(FirmwareEmulator):

@@ -20,7 +20,9 @@ from hardware.protocol import (
     CommandArgumentError,
     ErrorCode,
     FirmwareInfo,
+    FirmwareLimits,
     FirmwareStatus,
+    LatchReason,
     MalformedLineError,
     Reply,
     Request,
@@ -89,9 +91,10 @@ def test_every_request_round_trips(verb: Verb) -> None:
 
 
 REPLY_VALUES = {
-    "VERSION": FirmwareInfo("catheter-sim-fw-0.1.0", 1, 2).to_words(),
+    "VERSION": FirmwareInfo("catheter-sim-fw-0.1.0", 2, 2, 2000).to_words(),
+    "LIMITS": FirmwareLimits(0.0, 60.0, -5.0, 40.0).to_words(),
     "STATUS": FirmwareStatus(True, False, True, 12.5, -3.25, (10.0, 60.0),
-                             (9.875, 59.5)).to_words(),
+                             (9.875, 59.5), True, LatchReason.WATCHDOG, 3).to_words(),
     "PSET": ("10.000", "20.000"),
     "PREAD": ("9.999", "19.500"),
     "MOVE": ("12.5000",),
@@ -122,14 +125,59 @@ def test_an_error_message_is_bounded_so_the_reply_fits() -> None:
     assert len(reply.encode()) <= MAX_REPLY_BYTES
 
 
+def status_of(estop: bool = False, reason: LatchReason = LatchReason.NONE, faults: int = 0,
+              n: int = 2) -> FirmwareStatus:
+    return FirmwareStatus(estop, True, False, 1.5, 10.0, tuple(float(i) for i in range(n)),
+                          tuple(i + 0.5 for i in range(n)), estop, reason, faults)
+
+
 def test_typed_replies_round_trip() -> None:
-    status = FirmwareStatus(False, True, False, 1.5, 10.0, (1.0, 2.0, 3.0), (1.5, 2.5, 3.5))
+    status = status_of(n=3, faults=5)
     assert FirmwareStatus.from_words(status.to_words()) == status
     assert status.n_chambers == 3
+    latched = status_of(True, LatchReason.SENSOR, 2)
+    assert FirmwareStatus.from_words(latched.to_words()) == latched
     stage = StageState(-1.25, 39.9999, False, True)
     assert StageState.from_words(stage.to_words()) == stage
-    info = FirmwareInfo("fw", 1, 2)
+    info = FirmwareInfo("fw", 2, 2, 300)
     assert FirmwareInfo.from_words(info.to_words()) == info
+    limits = FirmwareLimits(0.0, 55.5, -4.0, 39.0)
+    assert FirmwareLimits.from_words(limits.to_words()) == limits
+
+
+def test_status_ends_with_vent_state_latch_reason_and_sensor_mask() -> None:
+    words = status_of(True, LatchReason.WATCHDOG, 1).to_words()
+    assert words[-3:] == ("1", "watchdog", "1")
+    assert status_of().to_words()[-3:] == ("0", "none", "0")
+
+
+@pytest.mark.parametrize(
+    ("tail", "match"),
+    [
+        (("0", "panic", "0"), "latch_reason must be one of none, estop, watchdog, sensor"),
+        (("0", "none", "4"), r"sensor_faults must be an integer in 0..3"),
+        (("2", "none", "0"), "vented must be 0 or 1"),
+    ],
+)
+def test_bad_status_tails_are_refused(tail: tuple[str, str, str], match: str) -> None:
+    words = (*status_of().to_words()[:-3], *tail)
+    with pytest.raises(MalformedLineError, match=match):
+        FirmwareStatus.from_words(words)
+
+
+def test_a_latch_flag_that_contradicts_its_reason_is_refused() -> None:
+    words = list(status_of().to_words())
+    words[0] = "1"  # latched, but the reason says none
+    with pytest.raises(MalformedLineError, match="estop=1 with latch_reason 'none'"):
+        FirmwareStatus.from_words(words)
+
+
+@pytest.mark.parametrize("watchdog", ["0", "60001", "-5", "2.5"])
+def test_version_needs_a_watchdog_time_in_range(watchdog: str) -> None:
+    with pytest.raises(MalformedLineError, match="watchdog_ms must be an integer in 1..60000"):
+        FirmwareInfo.from_words(("fw", "2", "2", watchdog))
+    with pytest.raises(MalformedLineError, match="VERSION reply needs 4 fields"):
+        FirmwareInfo.from_words(("fw", "2", "2"))
 
 
 @REPRODUCIBLE
@@ -239,8 +287,8 @@ def test_sequence_numbers_wrap_and_skip_zero() -> None:
 
 
 def test_status_reply_with_a_wrong_chamber_count_is_refused() -> None:
-    words = FirmwareStatus(False, True, False, 1.0, 0.0, (1.0, 2.0), (1.0, 2.0)).to_words()
-    with pytest.raises(MalformedLineError, match="STATUS reply needs 10 fields"):
+    words = status_of().to_words()
+    with pytest.raises(MalformedLineError, match="STATUS reply needs 13 fields"):
         FirmwareStatus.from_words(words[:-1])
     with pytest.raises(MalformedLineError, match="chamber count"):
         FirmwareStatus.from_words(("0", "0", "0", "1.0", "0.0", "0"))

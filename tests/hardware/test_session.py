@@ -14,7 +14,8 @@ from hardware.session import RigConfig, RigSession, open_session
 
 @pytest.fixture(scope="module")
 def session() -> RigSession:
-    with open_session(RigConfig(seed=3)) as s:
+    """One bench for the module, claimed by the test thread (so it runs the ticked clock)."""
+    with open_session(RigConfig(seed=3)) as s, s.claim("tests"):
         yield s
 
 
@@ -51,27 +52,27 @@ def test_over_limit_pressures_are_refused(session: RigSession) -> None:
         session.set_pressures_kpa([float("nan"), 0.0])
 
 
-def test_only_the_owner_commands(session: RigSession) -> None:
+def test_only_the_owner_commands() -> None:
     errors: list[Exception] = []
     held, release = threading.Event(), threading.Event()
+    with open_session(RigConfig(seed=3)) as session:
+        def owner() -> None:
+            with session.claim("job 1"):
+                held.set()
+                release.wait(5.0)
 
-    def owner() -> None:
-        with session.claim("job 1"):
-            held.set()
-            release.wait(5.0)
-
-    thread = threading.Thread(target=owner)
-    thread.start()
-    held.wait(5.0)
-    try:
-        session.set_pressures_kpa([1.0, 1.0])
-    except RigBusyError as e:
-        errors.append(e)
-    finally:
-        release.set()
-        thread.join()
-    assert errors and "job 1" in str(errors[0])
-    session.set_pressures_kpa([0.0, 0.0])  # free again
+        thread = threading.Thread(target=owner)
+        thread.start()
+        held.wait(5.0)
+        try:
+            session.set_pressures_kpa([1.0, 1.0])
+        except RigBusyError as e:
+            errors.append(e)
+        finally:
+            release.set()
+            thread.join()
+        assert errors and "job 1" in str(errors[0])
+        session.set_pressures_kpa([0.0, 0.0])  # free again
 
 
 def test_vent_latches_until_reset(session: RigSession) -> None:
@@ -112,6 +113,9 @@ def test_provenance_names_the_bench(session: RigSession) -> None:
     assert prov["firmware_version"]
 
 
-def test_the_serial_backend_needs_its_devices() -> None:
+def test_the_serial_backend_needs_its_port_and_a_whole_camera_or_none() -> None:
     with pytest.raises(ValidationError, match="serial_port"):
         RigConfig(backend="serial")
+    with pytest.raises(ValidationError, match="camera_source and calibration_path"):
+        RigConfig(backend="serial", serial_port="/dev/null", camera_source=0)
+    RigConfig(backend="serial", serial_port="/dev/ttyACM0")  # a rig without camera
