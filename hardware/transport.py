@@ -264,8 +264,8 @@ class FaultyTransport(Transport):
     - `inject_garbage(data)`: `data` arrives before the next reply (noise on the line);
     - `drop_replies(n)`: the next n reply lines vanish (the read times out);
     - `delay_replies(n, by_s)`: the next n replies arrive `by_s` late (after the timeout);
-    - `unplug()`: the port is gone (USB pulled): reads and writes fail and it cannot be
-      reopened until `replug()`.
+    - `unplug(failed_opens)`: the port is gone (USB pulled): reads and writes fail, and it
+      cannot be reopened until `replug()` (or until `failed_opens` reopenings have failed).
     """
 
     def __init__(self, inner: Transport) -> None:
@@ -277,6 +277,7 @@ class FaultyTransport(Transport):
         self._delay: tuple[int, float] = (0, 0.0)
         self._late: deque[tuple[float, bytes]] = deque()
         self._unplugged = False
+        self._failed_opens_left: int | None = None
         self.injected: dict[str, int] = {"garbage": 0, "dropped": 0, "delayed": 0, "unplugged": 0}
 
     # ----------------------------------------------------------------- faults
@@ -293,9 +294,12 @@ class FaultyTransport(Transport):
         with self._lock:
             self._delay = (n, by_s)
 
-    def unplug(self) -> None:
+    def unplug(self, failed_opens: int | None = None) -> None:
+        """The port vanishes now. It comes back after `failed_opens` failed attempts to
+        reopen it (0: the first reopen works, a USB glitch), or at `replug()` (None)."""
         with self._lock:
             self._unplugged = True
+            self._failed_opens_left = failed_opens
             self.injected["unplugged"] += 1
         self.inner.close()
 
@@ -309,9 +313,15 @@ class FaultyTransport(Transport):
         return not self._unplugged and self.inner.is_open
 
     def open(self) -> None:
-        if self._unplugged:
-            raise DeviceConnectionError(f"cannot open serial port {self.inner.name!r}: "
-                                        "no such device (unplugged)")
+        with self._lock:
+            if self._unplugged and self._failed_opens_left is not None:
+                if self._failed_opens_left <= 0:
+                    self._unplugged = False
+                else:
+                    self._failed_opens_left -= 1
+            if self._unplugged:
+                raise DeviceConnectionError(f"cannot open serial port {self.inner.name!r}: "
+                                            "no such device (unplugged)")
         self.inner.open()
         self._buffer.clear()
 
