@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("server.commands.evaluate", "evaluate models on held-out data (Fig. 5)"),
     "experiment": ("server.commands.experiment", "run Exp 1 or Exp 2 (Tables I and II)"),
     "serve": ("server.commands.serve", "start the operator console"),
+    "emulate": ("server.commands.emulate", "run the simulated rig on a pty, in real time"),
 }
 
 

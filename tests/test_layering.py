@@ -17,6 +17,7 @@ PUBLIC_HARDWARE = {
     "hardware.errors",
     "hardware.collect",
     "hardware.version",
+    "hardware.firmware.standalone",  # `catheter emulate`: the standalone rig program
 }
 
 

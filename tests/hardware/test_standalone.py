@@ -1,0 +1,152 @@
+"""The standalone rig (``python -m hardware.firmware``, ``catheter emulate``): a serial-backend
+session without camera on its pty, its vent log, a clean stop, and crash recovery: a client
+killed with SIGKILL while it holds pressure is caught by the watchdog, and the next session
+sees why the rig is latched."""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from hardware.session import RigConfig, open_session
+
+ROOT = Path(__file__).resolve().parents[2]
+WATCHDOG_MS = 300
+FIRED = "watchdog: no valid request"  # the emulator's log line when its watchdog fires
+
+
+@dataclass
+class Emulator:
+    process: subprocess.Popen
+    port: str
+    port_file: Path
+    vent_log: Path
+    log: queue.Queue[tuple[float, str]]
+
+    def wait_for_log(self, text: str, timeout_s: float) -> float:
+        """The monotonic time its stderr said `text` (raises after `timeout_s`)."""
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                at, line = self.log.get(timeout=left)
+            except queue.Empty:
+                break
+            if text in line:
+                return at
+        raise AssertionError(f"the emulator never logged {text!r}")
+
+
+def start_emulator(tmp_path: Path, *command: str) -> Emulator:
+    port_file, vent_log = tmp_path / "rig.port", tmp_path / "vents.log"
+    process = subprocess.Popen(
+        [*command, "--watchdog-ms", str(WATCHDOG_MS), "--port-file", str(port_file),
+         "--vent-log", str(vent_log)], cwd=ROOT, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    log: queue.Queue[tuple[float, str]] = queue.Queue()
+
+    def pump() -> None:
+        for line in process.stderr:
+            log.put((time.monotonic(), line))
+
+    threading.Thread(target=pump, daemon=True).start()
+    port = process.stdout.readline().strip()  # printed once it serves
+    assert port.startswith("/dev/"), port
+    assert port_file.read_text().strip() == port
+    return Emulator(process, port, port_file, vent_log, log)
+
+
+def stop(emulator: Emulator, signum: int = signal.SIGTERM) -> int:
+    if emulator.process.poll() is None:
+        emulator.process.send_signal(signum)
+    return emulator.process.wait(timeout=10)
+
+
+@pytest.fixture
+def emulator(tmp_path: Path) -> Iterator[Emulator]:
+    running = start_emulator(tmp_path, sys.executable, "-m", "hardware.firmware", "--seed", "3")
+    try:
+        yield running
+    finally:
+        stop(running, signal.SIGKILL)
+
+
+CLIENT = textwrap.dedent("""
+    import sys, time
+    from hardware.session import RigConfig, open_session
+    session = open_session(RigConfig(backend="serial", serial_port=sys.argv[1]))
+    with session.claim("doomed client"):
+        session.set_pressures_kpa([35.0, 25.0])
+        print("pressurised", flush=True)
+        time.sleep(3600)  # the keepalive holds the link; SIGKILL ends it mid-trial
+""")
+
+
+def test_a_killed_client_is_caught_by_the_watchdog_and_the_next_session_sees_why(
+        emulator: Emulator) -> None:
+    client = subprocess.Popen([sys.executable, "-c", CLIENT, emulator.port], cwd=ROOT,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert client.stdout.readline().strip() == "pressurised"
+        time.sleep(4 * WATCHDOG_MS / 1000)  # alive and silent but for its keepalive
+        assert all(FIRED not in line for _, line in list(emulator.log.queue))
+        killed = time.monotonic()
+        os.kill(client.pid, signal.SIGKILL)
+        client.wait(timeout=10)
+    finally:
+        if client.poll() is None:
+            client.kill()
+    fired = emulator.wait_for_log(FIRED, timeout_s=10.0)
+    assert fired - killed < WATCHDOG_MS / 1000 + 0.7  # its time plus beat, log and load
+    with open_session(RigConfig(backend="serial", serial_port=emulator.port)) as session:
+        status = session.status()
+        assert status.estop_latched and status.latch_reason == "watchdog" and status.vented
+        assert status.commanded_kpa == (0.0, 0.0)  # start-up left the latch alone
+        deadline = time.monotonic() + 3.0  # vented (tau 0.08 s), in real time
+        while max(session.status().pressures_kpa) > 1.0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert max(session.status().pressures_kpa) < 1.0
+        session.reset_estop()  # an operator's reset
+        session.set_pressures_kpa([10.0, 10.0])
+        session.zero_targets()
+
+
+def test_a_serial_session_without_camera_runs_on_it_and_vents_are_logged(
+        emulator: Emulator) -> None:
+    with open_session(RigConfig(backend="serial", serial_port=emulator.port)) as session:
+        assert not session.has_camera and not session.is_simulated
+        session.set_pressures_kpa([30.0, 30.0])
+        session.wait_s(2.0)  # a real sleep: the rig runs in real time on its own
+        assert min(session.read_pressures_kpa()) > 25.0
+        before = time.monotonic()
+        session.vent()
+        after = time.monotonic()
+        assert session.status().latch_reason == "estop"
+        session.reset_estop()
+    (arrival,) = [float(line) for line in emulator.vent_log.read_text().split()]
+    assert before <= arrival <= after  # the same monotonic clock across processes
+
+
+def test_sigterm_stops_it_cleanly(emulator: Emulator) -> None:
+    assert stop(emulator) == 0
+    assert not emulator.port_file.exists()
+    assert not os.path.exists(emulator.port)
+
+
+def test_catheter_emulate_is_the_same_program(tmp_path: Path) -> None:
+    running = start_emulator(tmp_path, sys.executable, "-m", "server.cli", "emulate")
+    try:
+        with open_session(RigConfig(backend="serial", serial_port=running.port)) as session:
+            assert session.status().connected
+    finally:
+        assert stop(running, signal.SIGINT) == 0
