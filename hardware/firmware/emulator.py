@@ -11,10 +11,10 @@ real time). **real**: :meth:`FirmwareEmulator.service`, called every ``tick_s`` 
 thread, advances plant and stage by the wall time that passed, and TICK is refused. The
 watchdog measures silence in wall time in both modes.
 
-The control loop reads the pressure sensors once per substep, as the real firmware's ADC loop
-does, and PREAD/STATUS report that latest sample. Reads are therefore free of side effects:
-however often a host (or the driver's keepalive) asks, the plant's seeded noise streams are
-consumed the same way.
+PREAD and STATUS report the pressure sample the control loop took last (at the end of each
+TICK, or of each timer beat in real time), as the real firmware reports its latest ADC
+sample. Reads are therefore free of side effects: however often a host (or the driver's
+keepalive) asks, the plant's seeded noise streams are consumed the same way.
 
 The plant is duck-typed: anything with ``set_pressure_targets_kpa``, ``vent``, ``step``,
 ``sensor_pressures_kpa``, ``true_pressures_kpa``, ``set_stage_carriage_mm`` and ``time_s``
@@ -291,28 +291,34 @@ class FirmwareEmulator:
                         self._real_debt_us / 1e6, self._real_debt_us / 1e6 - MAX_CATCH_UP_S)
             self._real_debt_us = round(MAX_CATCH_UP_S * 1e6)
         tick_ms = max(1, round(self.tick_s * 1000.0))
+        if self._real_debt_us < tick_ms * 1000:
+            return
         while self._real_debt_us >= tick_ms * 1000:
             self._control_step(tick_ms / 1000.0)
             self._clock_ms += tick_ms
             self._real_debt_us -= tick_ms * 1000
+        self._sample_sensors()
 
     def _control_step(self, dt_s: float) -> None:
-        """One substep of the control loop: stage, plant, then the sensors are read."""
+        """One substep of the control loop: stage and plant advance, the sensors are read."""
         self._apply_pending_vent()
         self.stage.step(dt_s)
         self.plant.set_stage_carriage_mm(self.stage.carriage_mm)
         self.plant.step(dt_s)
+        if self._failing_sensors or self._sensor_faults:
+            self._sensor_faults = sum(1 << i for i in self._failing_sensors)
+            if self._sensor_faults and not self.estop_latched:
+                log.warning("pressure sensor read failed (mask %d): venting",
+                            self._sensor_faults)
+                self._trip(LatchReason.SENSOR)
+
+    def _sample_sensors(self) -> None:
+        """The readings PREAD and STATUS report, taken once at the end of each TICK and
+        timer beat (a failed sensor keeps its last good reading)."""
         readings = np.asarray(self.plant.sensor_pressures_kpa(), dtype=float).ravel()
-        faults = 0
         for i in range(self.n_chambers):
-            if i in self._failing_sensors:
-                faults |= 1 << i  # the last good reading stays
-            else:
+            if i not in self._failing_sensors:
                 self._sensor_kpa[i] = readings[i]
-        self._sensor_faults = faults
-        if faults and not self.estop_latched:
-            log.warning("pressure sensor read failed (mask %d): venting", faults)
-            self._trip(LatchReason.SENSOR)
 
     # ----------------------------------------------------------------- lines
     def receive(self, line: bytes) -> bytes | None:
@@ -503,6 +509,8 @@ class FirmwareEmulator:
             dt_s = min(self.tick_s, left_s)
             self._control_step(dt_s)
             left_s -= dt_s
+        if duration_ms:
+            self._sample_sensors()
         self._clock_ms += duration_ms
         return (format_number(self.clock_s, S_DECIMALS),)
 
