@@ -21,7 +21,7 @@ from hardware.errors import (
 from hardware.firmware import FirmwareEmulator
 from hardware.limits import SafetyLimits
 from hardware.link import Link, UnreadableRequestError
-from hardware.protocol import LatchReason, Reply, encode_frame
+from hardware.protocol import LatchReason, Reply, Request, encode_frame
 from hardware.stage import LinearStage, StageConfig
 from hardware.transport import PORT_LOST, ReplayTransport, Transport
 from tests.hardware.test_driver import HANDSHAKE
@@ -255,12 +255,18 @@ def waiter(link: Link, seq: int, results: dict, timeout_s: float = 2.0) -> threa
     return thread
 
 
-def test_each_waiter_gets_its_own_reply_whichever_thread_read_it() -> None:
+def two_sent(first_verb: str) -> tuple[QueueTransport, Link, Request, Request]:
+    """A link with two requests written, `first_verb` then a VENT, both waiting."""
     transport = QueueTransport()
     link = Link(transport, "queue")
-    a, v = link.new_request("TICK", ("1000",)), link.new_request("VENT")
-    link.send(a.encode(), a.seq)
-    link.send(v.encode(), v.seq)
+    first, vent = link.new_request(first_verb), link.new_request("VENT")
+    link.send(first.encode(), first.seq)
+    link.send(vent.encode(), vent.seq)
+    return transport, link, first, vent
+
+
+def test_each_waiter_gets_its_own_reply_whichever_thread_read_it() -> None:
+    transport, link, a, v = two_sent("TICK")
     results: dict = {}
     threads = [waiter(link, v.seq, results), waiter(link, a.seq, results)]
     transport.incoming.put(reply(a.seq, "1.000"))
@@ -272,11 +278,7 @@ def test_each_waiter_gets_its_own_reply_whichever_thread_read_it() -> None:
 
 
 def test_a_line_without_a_seq_is_charged_to_the_oldest_waiter() -> None:
-    transport = QueueTransport()
-    link = Link(transport, "queue")
-    old, new = link.new_request("PREAD"), link.new_request("VENT")
-    link.send(old.encode(), old.seq)
-    link.send(new.encode(), new.seq)
+    transport, link, old, new = two_sent("PREAD")
     results: dict = {}
     threads = [waiter(link, new.seq, results, 1.0), waiter(link, old.seq, results, 1.0)]
     transport.incoming.put(b"2 OK*00\n")  # garbled
@@ -293,11 +295,7 @@ def test_a_line_without_a_seq_is_charged_to_the_oldest_waiter() -> None:
 
 
 def test_a_lost_port_reaches_every_waiter() -> None:
-    transport = QueueTransport()
-    link = Link(transport, "queue")
-    first, second = link.new_request("PREAD"), link.new_request("VENT")
-    link.send(first.encode(), first.seq)
-    link.send(second.encode(), second.seq)
+    transport, link, first, second = two_sent("PREAD")
     results: dict = {}
     threads = [waiter(link, first.seq, results), waiter(link, second.seq, results)]
     transport.incoming.put(DeviceConnectionError("gone"))
