@@ -201,11 +201,17 @@ class SimulatedUno:
         answer = self.command("stats")
         return {k: float(v) for k, v in (item.split("=", 1) for item in answer.split()[1:])}
 
-    def wait_simulated(self, duration_s: float, poll_s: float = 0.05) -> BoardState:
-        """Block until `duration_s` of simulated time has passed (the host may be slower
-        than real time; reading the board sends nothing on the serial line)."""
+    def wait_simulated(self, duration_s: float, keepalive: LineLink | None = None,
+                       poll_s: float = 0.05, keepalive_s: float = 0.25) -> BoardState:
+        """Block until `duration_s` of simulated time has passed (the host may run slower
+        than real time). Reading the board sends nothing on the serial line; with
+        `keepalive` a STATUS goes out every `keepalive_s` so the link watchdog stays fed."""
         end_s = self.state().time_s + duration_s
+        next_keepalive = time.monotonic()
         while (state := self.state()).time_s < end_s:
+            if keepalive is not None and time.monotonic() >= next_keepalive:
+                keepalive.values("STATUS")
+                next_keepalive = time.monotonic() + keepalive_s
             time.sleep(poll_s)
         return state
 

@@ -21,18 +21,39 @@ def firmware_build() -> tuple[Path, Path]:
     return build()
 
 
+def started(firmware_build: tuple[Path, Path], directory: Path) -> SimulatedUno:
+    elf, harness = firmware_build
+    uno = SimulatedUno(elf, harness, pty_file=directory / "uno.pty")
+    uno.start()
+    return uno
+
+
+def opened(board: SimulatedUno) -> LineLink:
+    assert board.port is not None
+    return LineLink(board.port)
+
+
 @pytest.fixture
 def board(firmware_build: tuple[Path, Path], tmp_path: Path) -> Iterator[SimulatedUno]:
-    elf, harness = firmware_build
-    uno = SimulatedUno(elf, harness, pty_file=tmp_path / "uno.pty")
-    uno.start()
+    uno = started(firmware_build, tmp_path)
     yield uno
     uno.stop()
 
 
 @pytest.fixture
 def link(board: SimulatedUno) -> Iterator[LineLink]:
-    assert board.port is not None
-    line_link = LineLink(board.port)
+    line_link = opened(board)
     yield line_link
     line_link.close()
+
+
+@pytest.fixture(scope="module")
+def shared_link(firmware_build: tuple[Path, Path],
+                tmp_path_factory: pytest.TempPathFactory) -> Iterator[LineLink]:
+    """One board for a module of tests that change nothing lasting (refused requests,
+    reads, framing errors): it saves a harness start per test."""
+    uno = started(firmware_build, tmp_path_factory.mktemp("uno"))
+    line_link = opened(uno)
+    yield line_link
+    line_link.close()
+    uno.stop()

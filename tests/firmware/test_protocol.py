@@ -4,6 +4,7 @@ errors, over-long lines and garbage, each answered as docs/protocol.md says."""
 from __future__ import annotations
 
 import random
+from collections.abc import Iterator
 
 import pytest
 
@@ -16,6 +17,19 @@ from hardware.protocol import (
     encode_frame,
 )
 from hardware.simavr import LineLink, SimulatedUno
+
+
+@pytest.fixture
+def link(shared_link: LineLink) -> LineLink:
+    """These tests change nothing lasting: they share one board (see conftest.py)."""
+    return shared_link
+
+
+@pytest.fixture
+def fresh_link(board: SimulatedUno) -> Iterator[LineLink]:
+    line_link = LineLink(board.port or "")
+    yield line_link
+    line_link.close()
 
 
 def framed(body: bytes) -> bytes:
@@ -37,7 +51,9 @@ def test_limits_are_the_compiled_in_ones_and_hold_the_hosts(link: LineLink) -> N
     assert low_mm <= host.stage_min_mm and host.stage_max_mm <= high_mm
 
 
-def test_power_up_is_vented_unlatched_unhomed(link: LineLink, board: SimulatedUno) -> None:
+def test_power_up_is_vented_unlatched_unhomed(fresh_link: LineLink,
+                                             board: SimulatedUno) -> None:
+    link = fresh_link
     v = link.values("STATUS")
     assert len(v) == 13
     estop, homed, moving, clock_s, stage_mm, m = v[:6]
@@ -130,7 +146,8 @@ def test_garbage_bytes_then_a_request(link: LineLink) -> None:
     assert link.values("VERSION")[1] == "2"
 
 
-def test_a_repeated_line_is_answered_from_memory(link: LineLink, board: SimulatedUno) -> None:
+def test_a_repeated_line_is_answered_from_memory(fresh_link: LineLink) -> None:
+    link = fresh_link
     home = link.request_line("HOME")
     first = link.send_bytes(home)
     assert Reply.decode(first).ok
@@ -139,10 +156,9 @@ def test_a_repeated_line_is_answered_from_memory(link: LineLink, board: Simulate
     assert (busy.code, busy.message) == (ErrorCode.BUSY, "stage is already homing")
 
 
-def test_replies_never_exceed_the_line_limit(board: SimulatedUno, link: LineLink) -> None:
+def test_messages_are_cut_at_120_characters_as_the_emulator_cuts_them(link: LineLink) -> None:
     reply = link.ask("F" * 80)
-    assert reply.code is ErrorCode.UNKNOWN_COMMAND
-    word = "1" * 70
-    reply = link.ask("PSET", word, "x")
-    assert reply.code is ErrorCode.BAD_ARGUMENT
-    assert reply.message == "field PSET target_kpa is not a decimal number: 'x'"
+    assert reply.message == "unknown command " + "F" * 80
+    reply = link.ask("PSET", "1", "y" * 80)
+    full = "field PSET target_kpa is not a decimal number: '" + "y" * 80 + "'"
+    assert reply.message == full[:120]

@@ -4,6 +4,7 @@
 #include <math.h>
 
 #include <avr_adc.h>
+#include <avr_extint.h>
 #include <avr_ioport.h>
 #include <sim_irq.h>
 
@@ -130,6 +131,15 @@ static void on_adc_start(struct avr_irq_t *irq, uint32_t value, void *param)
                   chamber_sensor_mv(&b->chambers[chamber], noise));
 }
 
+/* INT0/INT1 sit on D2 (the switch) and D3 (pump 1 STEP). The firmware uses neither, but
+ * simavr polls a level-triggered pin every cycle while it is low (its reset default),
+ * which costs most of the simulation's time; edge-like behaviour changes nothing here. */
+static void no_level_polling(board_t *b)
+{
+    avr_extint_set_strict_lvl_trig(b->avr, 0, 0);
+    avr_extint_set_strict_lvl_trig(b->avr, 1, 0);
+}
+
 void board_init(board_t *b, avr_t *avr, const uint64_t *cycle_base, uint64_t seed)
 {
     b->avr = avr;
@@ -144,11 +154,13 @@ void board_init(board_t *b, avr_t *avr, const uint64_t *cycle_base, uint64_t see
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER),
                             on_adc_start, b);
     b->switch_level = !stage_model_switch_pressed(&b->stage);
+    no_level_polling(b);
     drive_switch(b);
 }
 
 void board_after_reset(board_t *b)
 {
+    no_level_polling(b);
     /* the pin's irq filters repeats: toggle it so the new level reaches PIND */
     b->switch_level = !stage_model_switch_pressed(&b->stage);
     avr_raise_irq(avr_io_getirq(b->avr, AVR_IOCTL_IOPORT_GETIRQ('D'), RIG_HOME_SWITCH_BIT),

@@ -156,6 +156,7 @@ typedef struct {
     FILE *trace;
     double next_trace_s;
     uint64_t advanced_to; /* cycle the plant has been advanced to */
+    void (*run)(avr_t *avr); /* simavr's run callback while no reset is pending */
     char command[256];
     size_t command_len;
 } harness_t;
@@ -200,12 +201,23 @@ static void print_stats(harness_t *h)
            t->period_min_us, t->period_max_us, sqrt(var > 0.0 ? var : 0.0), t->busy_max_us);
 }
 
-static void mcu_reset(harness_t *h)
+static bool run_slice(harness_t *h);
+
+/* Resets the MCU and answers once the firmware has booted again, so the next request does
+ * not reach a UART that is not enabled yet (on a real board those bytes are lost). */
+static bool mcu_reset(harness_t *h)
 {
-    h->cycle_base += h->avr->cycle;
+    uint64_t before = h->avr->cycle;
     avr_reset(h->avr);
+    if (h->avr->cycle < before)
+        h->cycle_base += before; /* simavr after 1.6 restarts the cycle count */
     h->resets++;
     board_after_reset(&h->board);
+    double booted_s = sim_seconds(h) + BOOT_S;
+    while (sim_seconds(h) < booted_s)
+        if (!run_slice(h))
+            return false;
+    return true;
 }
 
 static void run_command(harness_t *h, char *line)
@@ -220,7 +232,8 @@ static void run_command(harness_t *h, char *line)
     }
     sscanf(line, "%31s", word);
     if (!strcmp(word, "reset")) {
-        mcu_reset(h);
+        if (!mcu_reset(h))
+            exit(3);
         printf("@ok reset\n");
     } else if (!strcmp(word, "hang")) {
         write_io(h->avr, TIMER1_TCCR1B_ADDR, 0); /* no clock: the control interrupt stops */
@@ -278,13 +291,17 @@ static bool run_slice(harness_t *h)
     uint64_t slice_end = avr->cycle + SLICE_CYCLES;
     while (avr->cycle < slice_end) {
         uint64_t before = avr->cycle;
+        /* simavr 1.6 resets on a watchdog timeout by swapping the run callback for one
+         * that calls avr_reset(); later versions reset inside the cycle timers */
+        bool reset_pending = avr->run != h->run;
         int state = avr_run(avr);
         if (state == cpu_Done || state == cpu_Crashed) {
             printf("@crashed state=%d pc=0x%x\n", state, avr->pc);
             return false;
         }
-        if (avr->cycle < before) { /* the hardware watchdog reset the MCU */
-            h->cycle_base += before;
+        if (reset_pending || avr->cycle < before) { /* the hardware watchdog reset the MCU */
+            if (avr->cycle < before)
+                h->cycle_base += before; /* newer simavr restarts the cycle count */
             h->resets++;
             board_after_reset(&h->board);
             break;
@@ -337,6 +354,7 @@ int main(int argc, char **argv)
     h.avr->frequency = RIG_F_CPU_HZ;
     h.avr->vcc = h.avr->avcc = h.avr->aref = RIG_SUPPLY_MV;
     h.avr->sleep = no_sleep;
+    h.run = h.avr->run;
 
     h.board.chamber_params = o.chamber;
     stage_model_init(&h.board.stage, o.start_mm, o.backlash_mm);
