@@ -33,6 +33,19 @@ static void save_reset_flags(void)
     wdt_disable(); /* a watchdog reset leaves the watchdog running at its shortest period */
 }
 
+/* Paint the free RAM between the static data and the stack, so the peak stack use can be
+ * read afterwards (the harness reports the untouched gap; a debugger can read it on a
+ * real board). Runs once before main(), while the stack is still empty. */
+#define STACK_PAINT 0xC5
+extern uint8_t _end;
+extern uint8_t __stack;
+static void paint_stack(void) __attribute__((naked, used, section(".init3")));
+static void paint_stack(void)
+{
+    for (uint8_t *p = &_end; p <= &__stack; p++)
+        *p = STACK_PAINT;
+}
+
 static line_t line;
 static char last_line[MAX_REQUEST_BYTES]; /* the last request that decoded ... */
 static uint8_t last_len;

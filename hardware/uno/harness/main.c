@@ -12,7 +12,7 @@
  *   sensor <i> fail|ok chamber i's sensor output reads 0 V (open wire) / works again
  *   hang               stops the control loop's timer (a firmware hang)
  *   state              simulated time, pressures, valves, stage, switch, resets
- *   stats              control-loop period and busy time since start
+ *   stats              control-loop period and busy time since start, untouched RAM
  *   quit
  * --trace writes t_s,p1_kpa,p2_kpa,valve1_open,valve2_open,carriage_mm every 10 ms of
  * simulated time. The defaults of the physics options are hardware/data/default_plant.json
@@ -42,6 +42,7 @@
 #define TRACE_PERIOD_S 0.01
 #define BOOT_S 0.05 /* simulated time the firmware runs before the pty is announced */
 #define TIMER1_TCCR1B_ADDR 0x81
+#define STACK_PAINT 0xC5 /* hardware/uno/firmware/main.c */
 
 typedef struct {
     const char *firmware;
@@ -189,6 +190,19 @@ static void print_state(harness_t *h)
            h->max_lag_s * 1e3, (unsigned long long)h->link.dropped);
 }
 
+/* The longest run of the firmware's stack paint (main.c): RAM that nothing has touched,
+ * the margin between the static data and the deepest the stack has been. */
+static unsigned untouched_ram(const avr_t *avr)
+{
+    unsigned longest = 0, run = 0;
+    for (unsigned addr = 0x100; addr <= avr->ramend; addr++) {
+        run = avr->data[addr] == STACK_PAINT ? run + 1 : 0;
+        if (run > longest)
+            longest = run;
+    }
+    return longest;
+}
+
 static void print_stats(harness_t *h)
 {
     loop_timing_t *t = &h->board.timing;
@@ -196,9 +210,10 @@ static void print_stats(harness_t *h)
     double mean = t->period_sum_us / n;
     double var = t->period_sum_sq_us / n - mean * mean;
     printf("@stats steps=%llu periods=%llu period_mean_us=%.3f period_min_us=%.3f "
-           "period_max_us=%.3f period_std_us=%.3f busy_max_us=%.1f\n",
+           "period_max_us=%.3f period_std_us=%.3f busy_max_us=%.1f stack_free_bytes=%u\n",
            (unsigned long long)t->count, (unsigned long long)t->periods, mean,
-           t->period_min_us, t->period_max_us, sqrt(var > 0.0 ? var : 0.0), t->busy_max_us);
+           t->period_min_us, t->period_max_us, sqrt(var > 0.0 ? var : 0.0), t->busy_max_us,
+           untouched_ram(h->avr));
 }
 
 static bool run_slice(harness_t *h);
