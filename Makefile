@@ -6,8 +6,6 @@ STAMP := $(VENV)/.installed-stamp
 
 .PHONY: run test bench collect clean
 
-include hardware/uno/uno.mk
-
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
@@ -29,3 +27,6 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) .pytest_cache $(UNO_BUILD)
+
+# make firmware, make harness, make flash PORT=/dev/ttyACM0 (docs/firmware.md)
+include hardware/uno/uno.mk
