@@ -12,7 +12,8 @@ from the true chamber pressures sampled every 10 ms of simulated time:
 - overshoot: the peak beyond the target, in % of the step;
 - steady error: mean(pressure) - target over the last second of the hold;
 - the firmware's control-loop period (mean, min, max, standard deviation) and its longest
-  step, timed on the loop pin by the harness in simulated cycles.
+  step, timed on the loop pin by the harness in simulated cycles, and the RAM the stack
+  never reached.
 
 Simulated time, not wall time: the numbers do not depend on how busy the host is.
 """
@@ -128,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"control loop (firmware): period mean {stats['period_mean_us']:.3f} us, "
           f"min {stats['period_min_us']:.3f}, max {stats['period_max_us']:.3f}, "
           f"std {stats['period_std_us']:.3f} us over {stats['periods']:.0f} periods; "
-          f"longest step {stats['busy_max_us']:.0f} us")
+          f"longest step {stats['busy_max_us']:.0f} us; untouched RAM (stack margin) "
+          f"{stats['stack_free_bytes']:.0f} bytes")
     return 0
 
 

@@ -189,6 +189,10 @@ class SimulatedUno:
         """Chamber `chamber` (1-based)'s sensor output reads 0 V (open wire), or works again."""
         self.command(f"sensor {int(chamber)} {'fail' if failed else 'ok'}")
 
+    def stick_switch(self, pressed: bool | None) -> None:
+        """The home switch stuck pressed (a broken wire reads pressed) or open; None frees it."""
+        self.command(f"switch {'free' if pressed is None else 'pressed' if pressed else 'open'}")
+
     def hang(self) -> None:
         """Stop the control loop's timer, as a firmware hang would."""
         self.command("hang")

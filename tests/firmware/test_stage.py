@@ -74,6 +74,17 @@ def test_homing_from_off_the_switch_and_an_interrupted_homing(link: LineLink,
     assert link.ask("MOVE", "1").code is ErrorCode.NOT_HOMED
 
 
+def test_homing_gives_up_on_a_switch_that_never_changes(link: LineLink,
+                                                       board: SimulatedUno) -> None:
+    board.stick_switch(pressed=True)  # a broken wire to the normally-closed switch
+    link.values("HOME")
+    assert settle(link) == ("10.0000", "10.0000", "0", "0")  # 10 mm off it at most, unhomed
+    assert link.ask("MOVE", "1").code is ErrorCode.NOT_HOMED
+    board.stick_switch(pressed=None)
+    home(link)  # from 10 mm out: straight onto the switch
+    assert board.state().carriage_mm == pytest.approx(0.0)
+
+
 def test_soft_limits(link: LineLink) -> None:
     home(link)
     for target in ("40.0001", "-5.0001", "45", "40.00000001"):

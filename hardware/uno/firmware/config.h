@@ -49,6 +49,7 @@
 #define STAGE_SPEED_STEPS_S 4000U      /* 10 mm/s */
 #define STAGE_HOME_SPEED_STEPS_S 2000U /* 5 mm/s */
 #define STAGE_HOME_BACKOFF_STEPS 400L  /* 1 mm past the point where the switch opens */
-#define STAGE_HOME_MAX_STEPS 24000L    /* 60 mm: give up homing after this much travel */
+#define STAGE_HOME_RELEASE_MAX_STEPS 4000L /* 10 mm: a switch that never opens is broken */
+#define STAGE_HOME_MAX_STEPS 24000L    /* 60 mm: give up seeking the switch after this */
 
 #endif

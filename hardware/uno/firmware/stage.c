@@ -79,7 +79,7 @@ uint8_t stage_home(void)
         } else {
             homed = false;
             if (HOME_SWITCH_PRESSED())
-                begin(STAGE_RELEASE, 1, STAGE_HOME_SPEED_STEPS_S, STAGE_HOME_MAX_STEPS);
+                begin(STAGE_RELEASE, 1, STAGE_HOME_SPEED_STEPS_S, STAGE_HOME_RELEASE_MAX_STEPS);
             else
                 begin(STAGE_SEEK, -1, STAGE_HOME_SPEED_STEPS_S, STAGE_HOME_MAX_STEPS);
         }

@@ -59,7 +59,7 @@ static double gaussian(board_t *b)
 
 static void drive_switch(board_t *b)
 {
-    bool pressed = stage_model_switch_pressed(&b->stage);
+    bool pressed = b->switch_stuck >= 0 ? b->switch_stuck : stage_model_switch_pressed(&b->stage);
     if (pressed == b->switch_level)
         return;
     b->switch_level = pressed;
@@ -153,8 +153,15 @@ void board_init(board_t *b, avr_t *avr, const uint64_t *cycle_base, uint64_t see
     avr_irq_register_notify(port_b + RIG_LOOP_PIN_BIT, on_loop_pin, b);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER),
                             on_adc_start, b);
+    b->switch_stuck = -1;
     b->switch_level = !stage_model_switch_pressed(&b->stage);
     no_level_polling(b);
+    drive_switch(b);
+}
+
+void board_stick_switch(board_t *b, int stuck)
+{
+    b->switch_stuck = stuck;
     drive_switch(b);
 }
 
@@ -162,7 +169,7 @@ void board_after_reset(board_t *b)
 {
     no_level_polling(b);
     /* the pin's irq filters repeats: toggle it so the new level reaches PIND */
-    b->switch_level = !stage_model_switch_pressed(&b->stage);
+    b->switch_level = !b->switch_level;
     avr_raise_irq(avr_io_getirq(b->avr, AVR_IOCTL_IOPORT_GETIRQ('D'), RIG_HOME_SWITCH_BIT),
                   b->switch_level);
     drive_switch(b);

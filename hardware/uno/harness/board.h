@@ -31,6 +31,7 @@ typedef struct {
     uint64_t rng_state;
     loop_timing_t timing;
     bool switch_level;
+    int switch_stuck; /* -1: follows the carriage; 0 / 1: stuck open / pressed (injected) */
 } board_t;
 
 void board_init(board_t *b, avr_t *avr, const uint64_t *cycle_base, uint64_t seed);
@@ -40,6 +41,8 @@ void board_advance(board_t *b, double dt_s);
 void board_after_reset(board_t *b);
 bool board_valve_open(const board_t *b, int chamber);
 bool board_drivers_enabled(const board_t *b);
+/* Injects a stuck home switch (-1 ends it); the firmware sees the level at once. */
+void board_stick_switch(board_t *b, int stuck);
 uint64_t board_cycles(const board_t *b);
 
 #endif

@@ -11,6 +11,7 @@
  *   reset              a reset / brown-out: the MCU restarts, EEPROM and the plant stay
  *   sensor <i> fail|ok chamber i's sensor output reads 0 V (open wire) / works again
  *   hang               stops the control loop's timer (a firmware hang)
+ *   switch pressed|open|free  the home switch stuck (a broken wire reads pressed) / free
  *   state              simulated time, pressures, valves, stage, switch, resets
  *   stats              control-loop period and busy time since start, untouched RAM
  *   quit
@@ -243,6 +244,12 @@ static void run_command(harness_t *h, char *line)
         chamber <= RIG_N_CHAMBERS && (!strcmp(state, "fail") || !strcmp(state, "ok"))) {
         h->board.chambers[chamber - 1].sensor_failed = !strcmp(state, "fail");
         printf("@ok sensor %d %s\n", chamber, state);
+        return;
+    }
+    if (sscanf(line, "switch %7s", state) == 1 &&
+        (!strcmp(state, "pressed") || !strcmp(state, "open") || !strcmp(state, "free"))) {
+        board_stick_switch(&h->board, !strcmp(state, "free") ? -1 : !strcmp(state, "pressed"));
+        printf("@ok switch %s\n", state);
         return;
     }
     sscanf(line, "%31s", word);
