@@ -24,7 +24,13 @@ from pathlib import Path
 
 import serial
 
-from hardware.errors import ConfigError, ConsoleError, DeviceConnectionError, DeviceTimeoutError
+from hardware.errors import (
+    ConfigError,
+    ConsoleError,
+    DeviceConnectionError,
+    DeviceError,
+    DeviceTimeoutError,
+)
 from hardware.plant.config import PlantConfig, load_plant_config
 from hardware.protocol import MAX_REQUEST_BYTES, Reply, encode_frame, next_seq
 from hardware.stage import StageConfig
@@ -275,8 +281,8 @@ class LineLink:
         return Reply.decode(self.send_bytes(self.request_line(verb, *args)))
 
     def values(self, verb: str, *args: str) -> Sequence[str]:
-        """The values of an OK reply; DeviceConnectionError names any other answer."""
+        """The values of an OK reply; DeviceError names any other answer."""
         reply = self.ask(verb, *args)
         if not reply.ok:
-            raise DeviceConnectionError(f"{verb} answered ERR {reply.code}: {reply.message}")
+            raise DeviceError(f"{verb} answered ERR {reply.code}: {reply.message}")
         return reply.values

@@ -30,15 +30,10 @@ static const uint8_t CRC8_TABLE[256] PROGMEM = {
     0xFA, 0xFD, 0xF4, 0xF3,
 };
 
-uint8_t crc8_update(uint8_t crc, uint8_t byte)
-{
-    return pgm_read_byte(&CRC8_TABLE[crc ^ byte]);
-}
-
 uint8_t crc8(const uint8_t *data, uint8_t len)
 {
     uint8_t crc = 0;
     while (len--)
-        crc = crc8_update(crc, *data++);
+        crc = pgm_read_byte(&CRC8_TABLE[crc ^ *data++]);
     return crc;
 }

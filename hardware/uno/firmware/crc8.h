@@ -4,7 +4,6 @@
 
 #include <stdint.h>
 
-uint8_t crc8_update(uint8_t crc, uint8_t byte);
 uint8_t crc8(const uint8_t *data, uint8_t len);
 
 #endif

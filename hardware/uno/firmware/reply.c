@@ -73,13 +73,6 @@ void reply_error(reply_t *r, uint8_t code)
     r->message_start = r->len;
 }
 
-void reply_word(reply_t *r, const char *word)
-{
-    put(r, ' ');
-    while (*word)
-        put(r, *word++);
-}
-
 void reply_word_P(reply_t *r, PGM_P word)
 {
     put(r, ' ');

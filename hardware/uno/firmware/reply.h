@@ -24,7 +24,6 @@ void reply_ok(reply_t *r);
 void reply_error(reply_t *r, uint8_t code); /* then reply_text*() for the message */
 
 /* Values: each call adds one space-separated word. */
-void reply_word(reply_t *r, const char *word);
 void reply_word_P(reply_t *r, PGM_P word);
 void reply_uint(reply_t *r, uint32_t value);
 void reply_fixed(reply_t *r, int32_t value, uint8_t decimals); /* value / 10^decimals */
