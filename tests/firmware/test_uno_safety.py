@@ -60,11 +60,12 @@ def test_a_reset_mid_session_comes_up_vented_and_unhomed(link: LineLink,
     board.reset()
     state = board.state()
     assert state.valves_open == (True, True) and state.resets == 1
-    assert not state.drivers_enabled or state.pump_steps == board.state().pump_steps
+    later = board.wait_simulated(0.2)
+    assert later.pump_steps == state.pump_steps  # the pumps stay still, the valves vent
     s = status(link)
     assert s["vented"] and s["targets"] == (0.0, 0.0) and not s["homed"]
     assert not s["estop"] and s["reason"] == "none"  # a reset is no latch cause
-    assert max(board.wait_simulated(0.5).pressures_kpa) < 1.0
+    assert max(board.wait_simulated(0.3).pressures_kpa) < 1.0
 
 
 def test_the_watchdog_vents_a_silent_energised_rig(link: LineLink, board: SimulatedUno) -> None:
