@@ -26,4 +26,7 @@ bench: $(STAMP)
 	$(PY) -m benchmarks
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache $(UNO_BUILD)
+
+# make firmware, make harness, make flash PORT=/dev/ttyACM0 (docs/firmware.md)
+include hardware/uno/uno.mk
