@@ -41,6 +41,7 @@ from server.db import trials as trial_store
 from server.db.engine import Database
 from server.errors import ConflictError, UnavailableError
 from server.events import EventBus
+from server.jobs import Toolkit, Worker
 from server.registry import ModelRegistry
 from server.scene.backend import (
     ActiveJob,
@@ -50,7 +51,6 @@ from server.scene.backend import (
     TrialOutcome,
 )
 from server.settings import Settings, get_settings
-from server.worker import Toolkit, Worker
 
 log = logging.getLogger(__name__)
 

@@ -26,9 +26,9 @@ from hardware.dataset import MANIFEST_NAME, Dataset
 from hardware.errors import ConfigError, DatasetError
 from hardware.session import RigSession
 from server.db.tables import DatasetRow
+from server.jobs import training_fraction
 from server.registry import ModelRegistry, to_json
 from server.settings import Settings
-from server.worker import training_fraction
 
 log = logging.getLogger(__name__)
 

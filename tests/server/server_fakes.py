@@ -28,8 +28,8 @@ from hardware.limits import SafetyLimits
 from hardware.pose import Pose
 from hardware.session import RigStatus
 from server.app import create_app
+from server.jobs import ExperimentSpec, Toolkit
 from server.settings import Settings
-from server.worker import ExperimentSpec, Toolkit
 
 WAIT_S = 15.0
 TOKEN = "s3cret-token-for-tests"

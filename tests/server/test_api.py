@@ -21,7 +21,7 @@ from controllers.metrics_tables import table1_row
 from hardware.dataset import CSV_NAME
 from hardware.errors import EStopLatchedError
 from server.db import trials as trial_store
-from server.worker import ExperimentSpec
+from server.jobs import ExperimentSpec
 
 API = "/api/v1"
 

@@ -10,8 +10,8 @@ from fastapi.testclient import TestClient
 from server_fakes import FakeSession, FakeToolkit, running_console
 
 from server.app import create_app
+from server.jobs import ExperimentSpec
 from server.settings import Settings
-from server.worker import ExperimentSpec
 
 API = "/api/v1"
 KINDS = ["link", "mbkm", "nink", "pcc", "ssm"]
