@@ -22,9 +22,9 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 
 from controllers.control import METHOD_KINDS
-from hardware.errors import ConfigError
+from hardware.errors import ConfigError, DeviceTimeoutError
 from hardware.pose import Pose
-from hardware.session import RigConfig, RigSession, open_session
+from hardware.session import RigConfig
 from hardware.version import software_version
 from server.api.schemas import (
     DatasetCollect,
@@ -43,6 +43,8 @@ from server.errors import ConflictError, UnavailableError
 from server.events import EventBus
 from server.jobs import Toolkit, Worker
 from server.registry import ModelRegistry
+from server.rig import ConsoleRig
+from server.rig_v1 import open_session_v1
 from server.scene.backend import (
     ActiveJob,
     ModelChoice,
@@ -59,13 +61,14 @@ DOCS_URL = "/api/docs"
 OPENAPI_URL = f"{API_PREFIX}/openapi.json"
 DASHBOARD_PATH = "/dashboard"
 
-RigOpener = Callable[[RigConfig], RigSession]
+RigOpener = Callable[[RigConfig], ConsoleRig]
+VENT_WAIT_S = 5.0  # the vent's own bound is the driver's timeout and retries
 
 
 class ConsoleState:
     """The console's parts and the operations the API and the scene share (thread-safe)."""
 
-    def __init__(self, settings: Settings, db: Database, session: RigSession,
+    def __init__(self, settings: Settings, db: Database, session: ConsoleRig,
                  registry: ModelRegistry, worker: Worker, bus: EventBus) -> None:
         self.settings = settings
         self.db = db
@@ -135,12 +138,17 @@ class ConsoleState:
 
     # ----------------------------------------------------------------- health
     def health(self) -> HealthPublic:
+        """From memory only (the worker's snapshot and latch): never waits for the rig, the
+        worker or the database, so the event loop may call it."""
         snap = self.worker.snapshot.get()
+        latch = self.worker.latch.state()
         active = self.worker.active
         return HealthPublic(
             version=software_version(), backend=self.settings.hardware_backend,
-            connected=snap.connected, estop_latched=self.worker.latched.is_set(),
-            pressures_kpa=list(snap.pressures_kpa), stage_mm=snap.stage_mm,
+            connected=snap.connected, estop_latched=latch.latched,
+            latch_reason=latch.reason, latched_at=latch.latched_at,
+            pressures_kpa=list(snap.pressures_kpa), commanded_kpa=list(snap.commanded_kpa),
+            vented=snap.vented, sensor_faults=snap.sensor_faults, stage_mm=snap.stage_mm,
             last_pose=PosePublic.from_pose(snap.last_pose), rig_time_s=snap.time_s,
             active_job_id=None if active is None else active.job_id,
             queued_jobs=len(self.worker.queued_ids()),
@@ -165,7 +173,13 @@ class ConsoleState:
         self.worker.cancel(job_id)
 
     def estop(self) -> None:
-        self.worker.estop()
+        """The scene's E-STOP: latched and the vent sent at once; waits (bounded) for the
+        vent's reply so the panel can say whether it arrived."""
+        try:
+            self.worker.estop().vented.result(timeout=VENT_WAIT_S)
+        except TimeoutError as e:
+            raise DeviceTimeoutError(f"the e-stop is latched here, but the rig did not "
+                                     f"confirm the vent within {VENT_WAIT_S:.0f} s") from e
 
     def reset_estop(self) -> None:
         self.worker.reset_estop()
@@ -180,9 +194,11 @@ class ConsoleState:
     def latest_state(self) -> SceneState:
         snap = self.worker.snapshot.get()
         workspace = self.registry.default_workspace()
+        latch = self.worker.latch.state()
         return SceneState(
             connected=snap.connected, pose=snap.last_pose, pressures_kpa=snap.pressures_kpa,
-            stage_mm=snap.stage_mm, estop_latched=self.worker.latched.is_set(),
+            stage_mm=snap.stage_mm, estop_latched=latch.latched, latch_reason=latch.reason,
+            commanded_kpa=snap.commanded_kpa, vented=snap.vented,
             backbone_mm=snap.backbone_mm,
             workspace_boundary_mm=None if workspace is None else workspace.polygon_mm,
             active_job=self._active_job(),
@@ -238,9 +254,9 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     stack.callback(db.dispose)
     migrate.upgrade(db.engine)
     with db.session() as s:
-        stale = job_store.fail_unfinished(s, "the console stopped while the job was open")
+        stale = job_store.interrupt_unfinished(s)
     if stale:
-        log.warning("%d jobs left open by an earlier run were marked failed", stale)
+        log.warning("%d jobs left open by an earlier run were marked interrupted", stale)
 
     session = open_rig(settings.rig_config())
     stack.callback(session.close)
@@ -269,7 +285,7 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     return state
 
 
-def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_session,
+def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_session_v1,
                toolkit: Toolkit | None = None,
                bootstrap_progress: BootstrapProgress | None = None,
                on_ready: Callable[[ConsoleState], None] | None = None) -> FastAPI:

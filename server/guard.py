@@ -13,21 +13,33 @@ import logging
 import threading
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from hardware.errors import EStopLatchedError
 from hardware.pose import Pose
-from hardware.session import RigSession
 from server.errors import JobCancelledError
+from server.rig import ConsoleRig
 
 log = logging.getLogger(__name__)
 
 
+class Latched(Protocol):
+    """The console's e-stop latch as the guard sees it (server.jobs.estop.EStopLatch)."""
+
+    def is_set(self) -> bool: ...
+
+
 @dataclass(frozen=True)
 class RigSnapshot:
-    """What the rig last reported; `commanded_kpa` is the last pressure target sent."""
+    """What the rig last reported.
+
+    `commanded_kpa` is the firmware's accepted targets (from STATUS when idle, the last
+    target sent during a job); `vented` says the vent valves are open; `latch_reason` is
+    the firmware's (none, estop, watchdog, sensor); `sensor_faults` is its bit mask of
+    chambers whose pressure sensor failed its last read.
+    """
 
     connected: bool
     pressures_kpa: tuple[float, ...]
@@ -37,6 +49,9 @@ class RigSnapshot:
     time_s: float
     last_pose: Pose | None
     backbone_mm: np.ndarray | None = None
+    vented: bool = False
+    latch_reason: str = "none"
+    sensor_faults: int = 0
 
 
 class SnapshotHolder:
@@ -55,12 +70,18 @@ class SnapshotHolder:
         with self._lock:
             self._snapshot = replace(self._snapshot, **fields)
 
-    def refresh_from(self, rig: RigSession) -> None:
-        status = rig.status()
-        self.update(connected=status.connected, pressures_kpa=tuple(status.pressures_kpa),
-                    stage_mm=status.stage_mm, estop_latched=status.estop_latched,
-                    time_s=status.time_s, last_pose=status.last_pose,
-                    backbone_mm=rig.backbone_mm())
+    def record_status(self, status: Any, backbone_mm: np.ndarray | None) -> None:
+        """Take over a RigStatus of the session contract (see server/rig.py)."""
+        self.update(connected=status.connected, pressures_kpa=_floats(status.pressures_kpa),
+                    commanded_kpa=_floats(status.commanded_kpa), stage_mm=status.stage_mm,
+                    estop_latched=status.estop_latched, time_s=status.time_s,
+                    last_pose=status.last_pose, backbone_mm=backbone_mm,
+                    vented=bool(status.vented), latch_reason=str(status.latch_reason),
+                    sensor_faults=int(status.sensor_faults))
+
+
+def _floats(values: Any) -> tuple[float, ...]:
+    return tuple(float(v) for v in np.asarray(values, dtype=float).ravel())
 
 
 class GuardedRig:
@@ -68,8 +89,8 @@ class GuardedRig:
 
     def __init__(
         self,
-        rig: RigSession,
-        latched: threading.Event,
+        rig: ConsoleRig,
+        latched: Latched,
         cancel: threading.Event,
         snapshot: SnapshotHolder,
     ) -> None:
@@ -93,8 +114,7 @@ class GuardedRig:
         self._rig.set_pressures_kpa(targets_kpa)
         if self.first_command_monotonic is None:
             self.first_command_monotonic = time.monotonic()
-        commanded = tuple(float(p) for p in np.asarray(targets_kpa, dtype=float).ravel())
-        self._snapshot.update(commanded_kpa=commanded)
+        self._snapshot.update(commanded_kpa=_floats(targets_kpa), vented=False)
 
     def move_stage_mm(self, position_mm: float) -> None:
         self._check()

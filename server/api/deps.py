@@ -4,6 +4,10 @@
 token (bound beyond loopback, or ``require_token_always``), the request must carry
 ``Authorization: Bearer <token>``; the token is compared in constant time. The operator name
 comes from the ``X-Operator`` header, else the settings' default.
+
+Both are ``async def`` on purpose: they do no I/O, and a plain ``def`` dependency would
+run in AnyIO's shared thread pool, where the e-stop and the health check could queue behind
+busy requests.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from server.app import ConsoleState
 from server.errors import AuthError, UnavailableError
 
 
-def get_console(request: Request) -> ConsoleState:
+async def get_console(request: Request) -> ConsoleState:
     console = getattr(request.app.state, "console", None)
     if console is None:
         raise UnavailableError("the console is still starting")
@@ -27,7 +31,7 @@ def get_console(request: Request) -> ConsoleState:
 ConsoleDep = Annotated[ConsoleState, Depends(get_console)]
 
 
-def require_operator(
+async def require_operator(
     console: ConsoleDep,
     authorization: Annotated[str | None, Header()] = None,
     x_operator: Annotated[str | None, Header(max_length=80)] = None,

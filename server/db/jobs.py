@@ -11,7 +11,10 @@ from server.db.rows import assign_fields, insert_row, row_by_id
 from server.db.tables import JobRow, TrialRow, utc_now
 
 UNFINISHED = ("queued", "running")
-FINISHED = ("succeeded", "failed", "cancelled")
+FINISHED = ("succeeded", "failed", "cancelled", "interrupted")
+NEVER_STARTED = "the console stopped before the job started"
+STOPPED_RUNNING = ("the console stopped while the job ran (a crash or a kill); the samples "
+                   "recorded so far are kept")
 
 
 def create_job(session: Session, kind: str, params: dict[str, Any], operator: str) -> JobRow:
@@ -61,15 +64,19 @@ def mark_finished(
                       result=result, error=error, progress=progress)
 
 
-def fail_unfinished(session: Session, reason: str) -> int:
-    """Jobs and trials left open by a previous process end as failed; returns how many jobs."""
+def interrupt_unfinished(session: Session) -> int:
+    """Jobs and trials a previous process left open (it crashed or was killed) end as
+    interrupted, their samples kept; returns how many jobs."""
     now = utc_now()
-    jobs = session.execute(
-        update(JobRow).where(JobRow.state.in_(UNFINISHED))
-        .values(state="failed", error=reason, message=reason, finished_at=now)
-    )
+    count = 0
+    for state, reason in (("queued", NEVER_STARTED), ("running", STOPPED_RUNNING)):
+        jobs = session.execute(
+            update(JobRow).where(JobRow.state == state)
+            .values(state="interrupted", error=reason, message=reason, finished_at=now)
+        )
+        count += jobs.rowcount or 0
     session.execute(
         update(TrialRow).where(TrialRow.status == "running")
-        .values(status="failed", error=reason, finished_at=now)
+        .values(status="interrupted", error=STOPPED_RUNNING, finished_at=now)
     )
-    return jobs.rowcount or 0
+    return count

@@ -147,6 +147,7 @@ class TrialRow(Base):
     time_to_stable_s: Mapped[float | None]
     images_used: Mapped[int | None]
     clipped_steps: Mapped[int | None]
+    fault_count: Mapped[int] = mapped_column(default=0, server_default="0")
     seed: Mapped[int | None]
     plant_config_hash: Mapped[str | None] = mapped_column(String(HASH_LENGTH))
     software_version: Mapped[str] = mapped_column(String(40))

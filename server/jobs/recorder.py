@@ -1,7 +1,10 @@
 """Writes one trial and its samples to the store as they arrive, and publishes them.
 
 Each sample is its own commit, so a crash or a fault mid-trial keeps everything measured;
-used live by single trials and by every attempt of an experiment.
+used live by single trials and by every attempt of an experiment. The faults the driver
+recovered while the trial ran (a retried timeout, a garbled reply, a reconnect, a retried
+camera frame) are taken after every sample and recorded with the trial: their count in
+``fault_count``, each one in ``provenance["faults"]``.
 """
 
 from __future__ import annotations
@@ -10,12 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from hardware.errors import EStopLatchedError
 from hardware.pose import STATE_NAMES, Pose
 from hardware.version import software_version
 from server.db import trials as trial_store
 from server.db.tables import ModelRow, utc_now
-from server.errors import JobCancelledError
 from server.jobs.context import JobContext
 
 
@@ -38,7 +39,6 @@ def _predicted_fields(predicted: Any) -> dict[str, float | None]:
             for i, n in enumerate(names)}
 
 
-
 class TrialRecorder:
     """Writes one trial and its samples to the store, each sample in its own commit, and
     publishes them on the live stream; used live by trials and after each experiment
@@ -50,6 +50,7 @@ class TrialRecorder:
         self.ctx = ctx
         self.seq = 0
         self.first_pose: Pose | None = None
+        self.faults: list[dict[str, Any]] = []
         provenance = ctx.rig.provenance()
         with ctx.db.session() as s:
             self.trial_id = trial_store.create_trial(
@@ -94,12 +95,20 @@ class TrialRecorder:
             measured_pose=None if measured is None else [measured.x_mm, measured.y_mm,
                                                          measured.theta_deg])
         self.seq += 1
+        self.faults += self.ctx.worker.take_faults(self.ctx.job_id)
+
+    def _fault_fields(self, row_provenance: dict[str, Any],
+                      extra: dict[str, Any]) -> dict[str, Any]:
+        self.faults += self.ctx.worker.take_faults(self.ctx.job_id)
+        return {"fault_count": len(self.faults),
+                "provenance": {**row_provenance, **extra, "faults": self.faults}}
 
     def finish(self, result: Any, **extra_provenance: Any) -> dict[str, Any]:
         """Record a TrialResult; returns the summary the job reports."""
         images = int(result.images_used)
         with self.ctx.db.session() as s:
-            row = trial_store.finish_trial(
+            row = trial_store.get_trial(s, self.trial_id)
+            trial_store.finish_trial(
                 s, self.trial_id, status="succeeded", finished_at=utc_now(),
                 position_error_mm=float(result.error_mm),
                 orientation_error_deg=_optional_float(result.error_deg),
@@ -107,27 +116,28 @@ class TrialRecorder:
                 images_used=images, clipped_steps=int(result.plan.clipped_steps),
                 **_pose_fields("initial", self.first_pose),
                 **_pose_fields("final", result.final_pose),
+                **self._fault_fields(row.provenance, extra_provenance),
             )
-            if extra_provenance:
-                row.provenance = {**row.provenance, **extra_provenance}
         summary = {"trial_id": self.trial_id, "position_error_mm": float(result.error_mm),
                    "orientation_error_deg": _optional_float(result.error_deg),
                    "time_to_stable_s": _optional_float(result.time_to_stable_s),
-                   "images_used": images}
+                   "images_used": images, "fault_count": len(self.faults)}
         self.ctx.worker.bus.publish("trial", job_id=self.ctx.job_id, status="succeeded",
                                     **summary)
         return summary
 
     def fail(self, error: BaseException) -> None:
-        cancelled = isinstance(error, JobCancelledError | EStopLatchedError) \
-            or self.ctx.cancel.is_set()
-        status = "cancelled" if cancelled else "failed"
+        """End the trial as its job ends (failed or cancelled, same reason); the samples so
+        far stay."""
+        outcome = self.ctx.worker.outcome_of(error, self.ctx.cancel)
         with self.ctx.db.session() as s:
-            trial_store.finish_trial(s, self.trial_id, status=status, finished_at=utc_now(),
-                                     error=f"{type(error).__name__}: {error}"[:2000],
-                                     **_pose_fields("initial", self.first_pose))
+            row = trial_store.get_trial(s, self.trial_id)
+            trial_store.finish_trial(s, self.trial_id, status=outcome.state,
+                                     finished_at=utc_now(), error=(outcome.error or "")[:2000],
+                                     **_pose_fields("initial", self.first_pose),
+                                     **self._fault_fields(row.provenance, {}))
         self.ctx.worker.bus.publish("trial", trial_id=self.trial_id, job_id=self.ctx.job_id,
-                                    status=status)
+                                    status=outcome.state)
 
 
 def _optional_float(value: Any) -> float | None:

@@ -81,6 +81,9 @@ class SceneState:
     real rig (the scene then draws a PCC shape through the tracked tip pose).
     ``workspace_boundary_mm`` is a closed (P, 2) polygon of reachable tip positions with
     the stage at 0 mm (from the active model or the dataset), or None when unknown.
+    ``latch_reason`` says why the e-stop is latched (estop, watchdog, sensor; none when
+    not); ``commanded_kpa`` are the targets beside the measured ``pressures_kpa``;
+    ``vented``: the vent valves are open.
     """
 
     connected: bool
@@ -91,6 +94,9 @@ class SceneState:
     backbone_mm: np.ndarray | None = None
     workspace_boundary_mm: np.ndarray | None = None
     active_job: ActiveJob | None = None
+    latch_reason: str = "none"
+    commanded_kpa: tuple[float, ...] = ()
+    vented: bool = False
 
 
 @runtime_checkable

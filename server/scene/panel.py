@@ -29,6 +29,8 @@ from server.scene.picking import Pick, Picker, stage_offset_for
 
 log = logging.getLogger(__name__)
 
+LATCH_WORDS = {"estop": "e-stop pressed", "watchdog": "firmware watchdog: the link went "
+               "silent", "sensor": "pressure sensor fault"}
 NO_MODEL = "(no model)"
 NO_CONTROLLER = "(no controller)"
 
@@ -53,14 +55,19 @@ def status_markdown(state: SceneState, target: TargetPose | None) -> str:
     if not state.connected:
         lines.append("**Rig: disconnected**")
     if state.estop_latched:
-        lines.append("**E-STOP LATCHED**: reset before the next job")
+        why = LATCH_WORDS.get(state.latch_reason, state.latch_reason)
+        lines.append(f"**E-STOP LATCHED** ({why}): an operator must reset it before the "
+                     "next job")
     p = state.pose
     lines.append(
         "Pose: -" if p is None
         else f"Pose: x {p.x_mm:.1f} mm, y {p.y_mm:.1f} mm, theta {p.theta_deg:.1f} deg"
     )
     kpa = ", ".join(f"{v:.1f}" for v in state.pressures_kpa) or "-"
-    lines.append(f"Pressures: {kpa} kPa; stage {state.stage_mm:.1f} mm")
+    commanded = ", ".join(f"{v:.1f}" for v in state.commanded_kpa) or "-"
+    vented = " (vented)" if state.vented else ""
+    lines.append(f"Pressures: {kpa} kPa, commanded {commanded} kPa{vented}; "
+                 f"stage {state.stage_mm:.1f} mm")
     if p is not None and target is not None:
         err = math.hypot(p.x_mm - target.x_mm, p.y_mm - target.y_mm)
         text = f"Error to target: {err:.1f} mm"

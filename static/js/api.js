@@ -80,7 +80,7 @@ export function fmtPose(pose) {
   return `(${fmt(pose.x_mm, 1)}, ${fmt(pose.y_mm, 1)}) mm${theta}`;
 }
 
-export const STATUSES = ["running", "succeeded", "failed", "cancelled"];
+export const STATUSES = ["running", "succeeded", "failed", "cancelled", "interrupted"];
 
 export function statusBadge(status) {
   const known = STATUSES.includes(status) ? status : "other";

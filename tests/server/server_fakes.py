@@ -3,9 +3,14 @@
 Imported by name (`from server_fakes import ...`; pyproject puts tests/server on the path),
 not through conftest.py, which holds only the fixtures.
 
-The fake session has the RigSession methods and a toy plant (the tip moves with the
+The fake session implements the session contract of protocol version 2 (server/rig.py:
+``zero_targets``, ``reconnect``, ``take_fault_events``, a status with the commanded targets,
+the vent and latch state and the sensor faults) and has a toy plant (the tip moves with the
 pressures), so the real `hardware.collect.collect_dataset` runs on it and the app, queue,
 e-stop, storage and CSV paths are all exercised without the simulated bench or torch.
+Faults are injected on it the way the driver would report them: a recovered fault
+(``recover_fault``), an unplugged port (``unplug`` / ``replug``), a device error on the next
+command (``fail_next``), the firmware latching by itself (``firmware_latch``).
 A trial can be held at a step (``toolkit.hold``) to test queueing and cancel mid-trial.
 """
 
@@ -23,10 +28,15 @@ from typing import Any
 import numpy as np
 from fastapi.testclient import TestClient
 
-from hardware.errors import EStopLatchedError, RigBusyError, UnreachableTargetError
+from hardware.errors import (
+    ConsoleError,
+    DeviceConnectionError,
+    EStopLatchedError,
+    RigBusyError,
+    UnreachableTargetError,
+)
 from hardware.limits import SafetyLimits
 from hardware.pose import Pose
-from hardware.session import RigStatus
 from server.app import create_app
 from server.jobs import ExperimentSpec, Toolkit
 from server.settings import Settings
@@ -39,6 +49,32 @@ def toy_pose(p_kpa: np.ndarray, stage_mm: float) -> Pose:
     """Tip of the toy plant: bends sideways with p1 - p2, shortens a little with both."""
     p1, p2 = float(p_kpa[0]), float(p_kpa[1])
     return Pose(60.0 + stage_mm - 0.05 * (p1 + p2), 0.5 * (p1 - p2), 0.6 * (p1 - p2))
+
+
+@dataclass(frozen=True)
+class FakeRigStatus:
+    """RigSession.status() of the session contract."""
+
+    connected: bool
+    pressures_kpa: tuple[float, ...]
+    commanded_kpa: tuple[float, ...]
+    stage_mm: float
+    estop_latched: bool
+    latch_reason: str
+    vented: bool
+    sensor_faults: int
+    time_s: float
+    last_pose: Pose | None
+    camera_available: bool = True
+
+
+@dataclass(frozen=True)
+class FakeFaultEvent:
+    """A fault the driver recovered (kind timeout, garbled, reconnect, camera)."""
+
+    kind: str
+    message: str
+    time_s: float
 
 
 class FakeSession:
@@ -55,10 +91,44 @@ class FakeSession:
         self.stage = 0.0
         self.time_s = 0.0
         self.latched = False
+        self.latch_reason = "none"
+        self.vented = False
+        self.sensor_faults = 0
         self.vents = 0
+        self.vent_arrivals_monotonic: list[float] = []
         self.commands: list[tuple[str, Any]] = []
         self.last_pose: Pose | None = None
         self.closed = False
+        self.plugged = True  # the port is there (reconnect succeeds)
+        self.linked = True  # the session's link works
+        self.reconnects = 0
+        self.fault_events: list[FakeFaultEvent] = []
+        self.next_error: ConsoleError | None = None
+
+    # ----------------------------------------------------------------- fault injection
+    def recover_fault(self, kind: str, message: str) -> None:
+        """A fault the driver's retries recovered: the job goes on, the event is queued."""
+        self.fault_events.append(FakeFaultEvent(kind, message, self.time_s))
+
+    def unplug(self) -> None:
+        self.plugged = self.linked = False
+
+    def replug(self) -> None:
+        self.plugged = True
+
+    def fail_next(self, error: ConsoleError) -> None:
+        """The next command answers with `error` (e.g. a pump fault, ERR INTERNAL)."""
+        self.next_error = error
+
+    def firmware_latch(self, reason: str, sensor_faults: int = 0) -> None:
+        """The firmware vents and latches by itself (watchdog, sensor)."""
+        self.latched, self.latch_reason, self.vented = True, reason, True
+        self.sensor_faults = sensor_faults
+        self.pressures_kpa = np.zeros(2)
+
+    def _link(self) -> None:
+        if not self.linked:
+            raise DeviceConnectionError("fake: the serial port is gone")
 
     @contextmanager
     def claim(self, owner: str) -> Iterator[FakeSession]:
@@ -73,17 +143,41 @@ class FakeSession:
             self._owner = previous
 
     def _command(self, name: str, value: Any) -> None:
+        self._link()
+        if self.next_error is not None:
+            error, self.next_error = self.next_error, None
+            raise error
         if self.latched:
             raise EStopLatchedError("firmware: e-stop latched")
         self.commands.append((name, value))
 
-    def set_pressures_kpa(self, targets_kpa) -> None:
+    def set_pressures_kpa(self, targets_kpa, command: str = "pressures") -> None:
         p = self.limits.check_pressures(targets_kpa)
         with self._lock:
-            self._command("pressures", p.tolist())
+            self._command(command, p.tolist())
             self.pressures_kpa = p
+            self.vented = False
+
+    def zero_targets(self) -> None:
+        """PSET 0 unless latched (then the chambers are vented already)."""
+        if self.latched:
+            self.commands.append(("zero", "skipped: latched"))
+            return
+        self.set_pressures_kpa([0.0, 0.0], command="zero")
+
+    def reconnect(self) -> None:
+        if not self.plugged:
+            raise DeviceConnectionError("fake: no device at the port")
+        self.linked = True
+        self.reconnects += 1
+        self.recover_fault("reconnect", "fake: reopened the port")
+
+    def take_fault_events(self) -> list[FakeFaultEvent]:
+        events, self.fault_events = self.fault_events, []
+        return events
 
     def read_pressures_kpa(self) -> np.ndarray:
+        self._link()
         return self.pressures_kpa.copy()
 
     def move_stage_mm(self, position_mm: float) -> None:
@@ -100,15 +194,18 @@ class FakeSession:
         self.move_stage_mm(0.0)
 
     def vent(self) -> None:
-        with self._lock:
-            self.vents += 1
-            self.latched = True
-            self.pressures_kpa = np.zeros(2)
+        """Immediate by contract: it does not take the session's lock."""
+        self.vent_arrivals_monotonic.append(time.monotonic())
+        self.vents += 1
+        self.latched, self.latch_reason, self.vented = True, "estop", True
+        self.pressures_kpa = np.zeros(2)
 
     def reset_estop(self) -> None:
-        self.latched = False
+        self._link()
+        self.latched, self.latch_reason = False, "none"
 
     def measure_pose(self) -> Pose:
+        self._link()
         self.last_pose = toy_pose(self.pressures_kpa, self.stage)
         return self.last_pose
 
@@ -118,9 +215,12 @@ class FakeSession:
     def now_s(self) -> float:
         return self.time_s
 
-    def status(self) -> RigStatus:
-        return RigStatus(not self.closed, tuple(self.pressures_kpa.tolist()), self.stage,
-                         self.latched, self.time_s, self.last_pose)
+    def status(self) -> FakeRigStatus:
+        self._link()
+        p = tuple(self.pressures_kpa.tolist())
+        return FakeRigStatus(not self.closed, p, p, self.stage, self.latched,
+                             self.latch_reason, self.vented, self.sensor_faults, self.time_s,
+                             self.last_pose)
 
     def backbone_mm(self) -> np.ndarray:
         tip = toy_pose(self.pressures_kpa, self.stage)
@@ -314,6 +414,23 @@ class Console:
         job = self.wait_job(r.json()["id"])
         assert job["state"] == "succeeded", job
         return job["result"]["dataset_id"]
+
+    def trial_body(self) -> dict:
+        """A trial request at the centroid of the workspace hull (reachable)."""
+        x, y = self.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
+        return {"target": {"x_mm": float(x), "y_mm": float(y)}, "controller": "ssm"}
+
+    def submit(self) -> int:
+        r = self.post("/api/v1/jobs", json=self.trial_body())
+        assert r.status_code == 202, r.text
+        return r.json()["id"]
+
+    def start_held(self) -> int:
+        """Submit a trial and wait until it holds at the toolkit's `hold_at` step."""
+        self.fakes.reached.clear()
+        job_id = self.submit()
+        assert self.fakes.reached.wait(WAIT_S), "the trial never reached its hold"
+        return job_id
 
     def train(self, dataset_id: int, kind: str = "ssm", activate: bool = True) -> int:
         r = self.post("/api/v1/models/train",

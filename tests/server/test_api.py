@@ -19,7 +19,6 @@ from server_fakes import FakeTarget, running_console
 from controllers.experiments import AttemptStart
 from controllers.metrics_tables import table1_row
 from hardware.dataset import CSV_NAME
-from hardware.errors import EStopLatchedError
 from server.db import trials as trial_store
 from server.jobs import ExperimentSpec
 
@@ -340,7 +339,7 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp
         def stop_at_the_second(sample):
             on_sample(start, sample)
             if sample.phase == "execute":
-                raise EStopLatchedError("the operator pressed the e-stop")
+                console.state.estop()  # the operator presses the e-stop mid-attempt
 
         console.fakes.run_trial(session, controller, target, 3, on_sample=stop_at_the_second)
 
@@ -397,17 +396,35 @@ def test_stream_sends_state_and_job_events(ready):
     assert console.client.get(f"{API}/stream", params={"max_events": 0}).status_code == 422
 
 
-def test_restart_keeps_the_store_and_fails_jobs_left_open(tmp_path):
+def test_restart_marks_what_a_crash_left_open_interrupted_and_keeps_its_samples(tmp_path):
+    """What a kill -9 leaves behind: a running job with a running trial and its samples,
+    and a queued job. The next start marks them interrupted; nothing recorded is lost."""
+    from server.db import jobs as job_store
+
     with running_console(tmp_path) as console:
         dataset_id = console.collect()
         with console.state.db.session() as s:
-            from server.db import jobs as job_store
-
-            orphan = job_store.create_job(s, "trial", {"model_id": None}, "ghost").id
+            running = job_store.create_job(s, "trial", {"model_id": None}, "ghost").id
+            job_store.mark_running(s, running)
+            queued = job_store.create_job(s, "trial", {"model_id": None}, "ghost").id
+            trial = trial_store.create_trial(
+                s, job_id=running, controller="ssm", target_x_mm=60.0, target_y_mm=0.0,
+                imaging_budget=0, stage_offset_mm=0.0, steps=4, software_version="0",
+                operator="ghost", provenance={}).id
+            trial_store.add_sample(s, trial, 0, time_s=0.0, phase="initial", commanded_kpa=[])
     with running_console(tmp_path) as console:
-        assert [d["id"] for d in console.client.get(f"{API}/datasets").json()] == [dataset_id]
-        job = console.client.get(f"{API}/jobs/{orphan}").json()
-        assert job["state"] == "failed" and "stopped" in job["error"]
+        client = console.client
+        assert [d["id"] for d in client.get(f"{API}/datasets").json()] == [dataset_id]
+        jobs = {j: client.get(f"{API}/jobs/{j}").json() for j in (running, queued)}
+        assert {j["state"] for j in jobs.values()} == {"interrupted"}
+        assert "while the job ran" in jobs[running]["error"]
+        assert "before the job started" in jobs[queued]["error"]
+        detail = client.get(f"{API}/trials/{trial}").json()
+        assert detail["status"] == "interrupted" and len(detail["samples"]) == 1
+        listed = client.get(f"{API}/jobs", params={"state": "interrupted"}).json()
+        assert listed["total"] == 2
+        assert client.get(f"{API}/trials", params={"status": "interrupted"}).json()[
+            "total"] == 1
 
 
 def test_the_scene_starts_with_the_app_on_loopback(tmp_path):

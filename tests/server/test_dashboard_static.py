@@ -41,6 +41,18 @@ def test_every_local_reference_of_a_page_exists(page):
                 assert (STATIC / "js" / module).is_file(), f"{ref} imports missing {module}"
 
 
+def test_the_status_filter_offers_every_final_and_running_trial_status():
+    from server.db.jobs import FINISHED
+
+    match = re.search(r"export const STATUSES = \[([^\]]*)\]",
+                      (STATIC / "js" / "api.js").read_text(encoding="utf-8"))
+    offered = re.findall(r'"(\w+)"', match.group(1))
+    assert set(offered) == {"running", *FINISHED}
+    css = (STATIC / "css" / "dashboard.css").read_text(encoding="utf-8")
+    for status in offered:
+        assert f".badge-{status} " in css, status
+
+
 def test_the_app_serves_the_dashboard(console_app):
     index = console_app.client.get("/dashboard/")
     assert index.status_code == 200 and "Trial history" in index.text

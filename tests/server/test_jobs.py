@@ -3,46 +3,16 @@
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 
 import pytest
-from server_fakes import WAIT_S, FakeToolkit, running_console
+from server_fakes import FakeToolkit, running_console
 
 API = "/api/v1"
 
 
-@pytest.fixture
-def held(tmp_path: Path):
-    """A console whose trials stop at step 2 until `fakes.hold` is set."""
-    fakes = FakeToolkit(hold=threading.Event(), hold_at=2)
-    with running_console(tmp_path, fakes=fakes, max_queued_jobs=2) as console:
-        console.train(console.collect())
-        fakes.hold.set()  # collection and training are done; now hold the trials
-        fakes.hold = threading.Event()
-        yield console
-
-
-def target(console) -> dict:
-    x, y = console.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
-    return {"target": {"x_mm": float(x), "y_mm": float(y)}, "controller": "ssm"}
-
-
-def submit(console) -> int:
-    r = console.post(f"{API}/jobs", json=target(console))
-    assert r.status_code == 202, r.text
-    return r.json()["id"]
-
-
-def start_held(console) -> int:
-    console.fakes.reached.clear()
-    job_id = submit(console)
-    assert console.fakes.reached.wait(WAIT_S), "the trial never reached its hold"
-    return job_id
-
-
 def test_a_second_job_queues_behind_the_first(held):
-    first = start_held(held)
-    second = submit(held)
+    first = held.start_held()
+    second = held.submit()
     health = held.client.get(f"{API}/health").json()
     assert health["active_job_id"] == first and health["queued_jobs"] == 1
     assert held.client.get(f"{API}/jobs/{second}").json()["state"] == "queued"
@@ -56,18 +26,18 @@ def test_a_second_job_queues_behind_the_first(held):
 
 
 def test_a_full_queue_answers_busy(held):
-    start_held(held)
-    submit(held)
-    submit(held)
-    r = held.post(f"{API}/jobs", json=target(held))
+    held.start_held()
+    held.submit()
+    held.submit()
+    r = held.post(f"{API}/jobs", json=held.trial_body())
     assert r.status_code == 409 and r.json()["error"] == "RigBusyError"
     assert "queued" in r.json()["detail"]
     held.fakes.hold.set()
 
 
 def test_cancel_queued_and_running_jobs(held):
-    running = start_held(held)
-    queued = submit(held)
+    running = held.start_held()
+    queued = held.submit()
     r = held.post(f"{API}/jobs/{queued}/cancel")
     assert r.status_code == 200 and r.json()["state"] == "cancelled"
     held.post(f"{API}/jobs/{running}/cancel")
@@ -85,8 +55,8 @@ def test_cancel_queued_and_running_jobs(held):
 
 
 def test_estop_vents_cancels_and_latches_until_reset(held):
-    running = start_held(held)
-    queued = submit(held)
+    running = held.start_held()
+    queued = held.submit()
     r = held.post(f"{API}/estop")
     assert r.status_code == 200
     assert r.json()["latched"] is True and set(r.json()["cancelled_job_ids"]) == {running,
@@ -94,8 +64,8 @@ def test_estop_vents_cancels_and_latches_until_reset(held):
     assert held.session.vents == 1 and held.session.latched
     held.fakes.hold.set()
     assert held.wait_job(running)["state"] == "cancelled"
-    assert held.client.get(f"{API}/jobs/{queued}").json()["state"] == "cancelled"
-    refused = held.post(f"{API}/jobs", json=target(held))
+    assert held.wait_job(queued)["state"] == "cancelled"  # its row is written off the path
+    refused = held.post(f"{API}/jobs", json=held.trial_body())
     assert refused.status_code == 409 and refused.json()["error"] == "EStopLatchedError"
     assert held.client.get(f"{API}/health").json()["estop_latched"] is True
     assert held.client.get(f"{API}/estop").json()["latched"] is True
@@ -103,7 +73,7 @@ def test_estop_vents_cancels_and_latches_until_reset(held):
     assert reset.status_code == 200 and reset.json()["latched"] is False
     assert not held.session.latched
     held.fakes.hold.set()
-    assert held.wait_job(submit(held))["state"] == "succeeded"
+    assert held.wait_job(held.submit())["state"] == "succeeded"
 
 
 def test_scene_backend_shares_the_queue_and_the_latch(held):
@@ -113,7 +83,7 @@ def test_scene_backend_shares_the_queue_and_the_latch(held):
     assert isinstance(state, SceneBackend)
     assert state.list_controllers() == ["nnkm", "lnkm", "mbkm", "ssm", "pcc"]
     assert [(m.model_id, m.kind, m.active) for m in state.list_models()] == [(1, "ssm", True)]
-    t = target(held)["target"]
+    t = held.trial_body()["target"]
     held.fakes.hold.set()
     job_id = state.submit_job(target_x_mm=t["x_mm"], target_y_mm=t["y_mm"],
                               target_theta_deg=None, controller="ssm", model_id=1,
@@ -139,15 +109,15 @@ def test_scene_backend_shares_the_queue_and_the_latch(held):
 
 
 def test_deleting_a_model_a_queued_job_needs_is_refused(held):
-    start_held(held)
-    submit(held)
+    held.start_held()
+    held.submit()
     r = held.client.delete(f"{API}/models/1", headers=held.headers)
     assert r.status_code == 409 and "cancel them first" in r.json()["detail"]
     held.fakes.hold.set()
 
 
 def test_queued_jobs_reserve_their_names(held):
-    start_held(held)
+    held.start_held()
     first, second = (held.post(f"{API}/datasets/collect", json={"trial_sizes": [10]})
                      for _ in range(2))
     names = [r.json()["params"]["name"] for r in (first, second)]
@@ -166,7 +136,7 @@ def test_shutdown_cancels_the_running_job_and_drops_the_queue(tmp_path):
         console.train(console.collect())
         fakes.hold = threading.Event()
         fakes.hold_at = 2
-        running, queued = start_held(console), submit(console)
+        running, queued = console.start_held(), console.submit()
     assert console.session.closed
     with running_console(tmp_path) as console:
         jobs = {j: console.client.get(f"{API}/jobs/{j}").json() for j in (running, queued)}

@@ -75,6 +75,20 @@ def test_upgrade_and_downgrade_a_populated_database(db):
         assert s.execute(text("SELECT count(*) FROM trials")).scalar() == 1
 
 
+def test_0002_gives_existing_trials_a_zero_fault_count_and_keeps_their_samples(db):
+    migrate.upgrade(db.engine, "0001")
+    populate(db)
+    migrate.upgrade(db.engine, "0002")
+    with db.session() as s:
+        assert s.execute(text("SELECT fault_count FROM trials")).scalar() == 0
+        assert s.execute(text("SELECT count(*) FROM trial_samples")).scalar() == 1
+    migrate.downgrade(db.engine, "0001")
+    columns = {c["name"] for c in inspect(db.engine).get_columns("trials")}
+    assert "fault_count" not in columns
+    with db.session() as s:
+        assert s.execute(text("SELECT count(*) FROM trial_samples")).scalar() == 1
+
+
 def test_the_migrated_schema_matches_the_tables(db):
     migrate.upgrade(db.engine)
     from alembic.autogenerate import compare_metadata

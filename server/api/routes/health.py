@@ -11,5 +11,7 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health", response_model=HealthPublic)
-def health(console: ConsoleDep) -> HealthPublic:
+async def health(console: ConsoleDep) -> HealthPublic:
+    """On the event loop: it reads memory only, so it never queues behind the thread pool,
+    the worker or the database."""
     return console.health()

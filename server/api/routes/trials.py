@@ -26,8 +26,9 @@ TRIAL_CSV_COLUMNS = (
     "id", "job_id", "experiment", "controller", "model_id", "model_hash", "status",
     "target_x_mm", "target_y_mm", "target_theta_deg", "imaging_budget", "stage_offset_mm",
     "steps", "final_x_mm", "final_y_mm", "final_theta_deg", "position_error_mm",
-    "orientation_error_deg", "time_to_stable_s", "images_used", "clipped_steps", "seed",
-    "plant_config_hash", "software_version", "operator", "error", "started_at", "finished_at",
+    "orientation_error_deg", "time_to_stable_s", "images_used", "clipped_steps", "fault_count",
+    "seed", "plant_config_hash", "software_version", "operator", "error", "started_at",
+    "finished_at",
 )
 
 

@@ -10,7 +10,7 @@ from hardware.pose import Pose
 
 ControllerName = Literal["nnkm", "lnkm", "mbkm", "ssm", "pcc"]
 ModelKind = Literal["nink", "link", "mbkm", "ssm", "pcc"]
-JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobState = Literal["queued", "running", "succeeded", "failed", "cancelled", "interrupted"]
 JobKind = Literal["trial", "collect", "train", "experiment"]
 
 ItemT = TypeVar("ItemT")

@@ -10,12 +10,21 @@ from server.api.schemas.common import ControllerName, PosePublic, StrictModel
 
 
 class HealthPublic(BaseModel):
+    """The rig as last read: measured pressures beside the commanded targets, and why the
+    console is latched (``latch_reason``: none, estop, watchdog or sensor)."""
+
     status: str = "ok"
     version: str
     backend: str
     connected: bool
     estop_latched: bool
-    pressures_kpa: list[float]
+    latch_reason: str = Field(..., description="none, estop, watchdog or sensor")
+    latched_at: datetime | None
+    pressures_kpa: list[float] = Field(..., description="measured")
+    commanded_kpa: list[float] = Field(..., description="the firmware's accepted targets")
+    vented: bool = Field(..., description="the vent valves are open")
+    sensor_faults: int = Field(..., ge=0, description="bit i: chamber i+1's pressure "
+                               "sensor failed its last read")
     stage_mm: float
     last_pose: PosePublic | None
     rig_time_s: float
@@ -27,6 +36,7 @@ class HealthPublic(BaseModel):
 
 class EStopPublic(BaseModel):
     latched: bool
+    latch_reason: str = Field(..., description="none, estop, watchdog or sensor")
     latched_at: datetime | None
     cancelled_job_ids: list[int] = Field(default_factory=list)
 

@@ -27,6 +27,7 @@ class TrialPublic(PublicModel):
     time_to_stable_s: float | None
     images_used: int | None
     clipped_steps: int | None
+    fault_count: int
     seed: int | None
     plant_config_hash: str | None
     software_version: str
