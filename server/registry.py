@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from controllers.control import METHOD_KINDS
-from hardware.dataset import Dataset
+from hardware.dataset import MANIFEST_NAME, Dataset
 from hardware.errors import ConfigError, ConsoleError, UnreachableTargetError
 from hardware.version import software_version
 from server.db import catalog
@@ -148,22 +148,49 @@ class ModelRegistry:
     def add_dataset(self, dataset: Dataset, name: str, source: str, operator: str,
                     folder: Path | None = None) -> DatasetRow:
         """Store `dataset` (saved to its folder unless `folder` already holds it)."""
+        self._refuse_taken_dataset(name)
+        if folder is None:
+            folder = dataset.save(self.datasets_dir / name)
+        return self._record_dataset(
+            name, folder, source, operator, to_json(dataset.manifest),
+            content_hash=dataset.content_hash(), n_samples=dataset.n_samples,
+            n_trials=len(dataset.trial_ids()), input_columns=list(dataset.input_columns),
+            state_columns=list(dataset.state_columns))
+
+    def add_imported_dataset(self, staged: Path, name: str, operator: str) -> DatasetRow:
+        """Move a dataset folder written elsewhere (server.dataset_import) into place as
+        `name` and record it from its manifest.json, without reading the samples."""
+        self._refuse_taken_dataset(name)
+        folder = self.datasets_dir / name
+        if folder.exists():
+            raise ConflictError(f"a dataset folder named {name!r} exists already")
+        staged.rename(folder)
+        try:
+            manifest = json.loads((folder / MANIFEST_NAME).read_text())
+            return self._record_dataset(
+                name, folder, "imported", operator, manifest,
+                content_hash=manifest["content_hash"], n_samples=manifest["n_samples"],
+                n_trials=len(manifest["trial_sizes"]),
+                input_columns=manifest["input_columns"],
+                state_columns=manifest["state_columns"])
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+
+    def _refuse_taken_dataset(self, name: str) -> None:
         with self.db.session() as s:
             if catalog.dataset_name_taken(s, name):
                 raise ConflictError(f"a dataset named {name!r} exists already")
-        if folder is None:
-            folder = dataset.save(self.datasets_dir / name)
-        manifest = to_json(dataset.manifest)
+
+    def _record_dataset(self, name: str, folder: Path, source: str, operator: str,
+                        manifest: dict[str, Any], **contents: Any) -> DatasetRow:
         rig = manifest.get("rig", {}) if isinstance(manifest.get("rig"), dict) else {}
         with self.db.session() as s:
             return catalog.add_dataset(
-                s, name=name, path=str(folder), source=source,
-                content_hash=dataset.content_hash(), n_samples=dataset.n_samples,
-                n_trials=len(dataset.trial_ids()), input_columns=list(dataset.input_columns),
-                state_columns=list(dataset.state_columns), seed=manifest.get("seed"),
+                s, name=name, path=str(folder), source=source, seed=manifest.get("seed"),
                 plant_config_hash=rig.get("plant_config_hash"),
                 software_version=software_version(), operator=operator, manifest=manifest,
-            )
+                **contents)
 
     def list_datasets(self) -> list[DatasetRow]:
         with self.db.session() as s:

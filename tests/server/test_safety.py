@@ -7,6 +7,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 from server_fakes import WAIT_S, FakeToolkit, running_console
@@ -238,3 +239,56 @@ def test_faults_while_idle_belong_to_no_trial(held, fault):
     held.fakes.hold.set()
     job = held.wait_job(held.submit())
     assert job["result"]["fault_count"] == 0
+
+
+# --------------------------------------------------------------------------- the event loop
+def test_the_csv_import_parses_in_a_child_process_while_health_answers(ready, monkeypatch):
+    """A parse in this process (on the loop, or in a thread holding the GIL) would stall
+    the e-stop and the health check; a stuck in-process parse must not be reached."""
+    from hardware.dataset import CSV_NAME, Dataset
+
+    console, dataset_id, _ = ready
+    data = (Path(console.state.registry.get_dataset(dataset_id).path) / CSV_NAME).read_bytes()
+    entered, release = threading.Event(), threading.Event()
+    original = Dataset.read_csv.__func__
+
+    def stuck_parse(cls, *args, **kwargs):
+        entered.set()
+        release.wait(WAIT_S)
+        return original(cls, *args, **kwargs)
+
+    monkeypatch.setattr(Dataset, "read_csv", classmethod(stuck_parse))
+    answers: dict[str, int] = {}
+
+    def post() -> None:
+        answers["import"] = console.post(f"{API}/datasets/import", params={"name": "big"},
+                                         content=data).status_code
+
+    importer = threading.Thread(target=post, daemon=True)
+    importer.start()
+    try:
+        checker = threading.Thread(
+            target=lambda: answers.__setitem__("health", health(console)["connected"]),
+            daemon=True)
+        checker.start()
+        checker.join(WAIT_S)
+        assert answers.get("health") is True, "health waited behind the import"
+        importer.join(WAIT_S)
+    finally:
+        release.set()
+    assert not entered.is_set(), "the CSV was parsed in the console's process"
+    assert answers["import"] == 201
+    listed = {d["name"]: d for d in console.client.get(f"{API}/datasets").json()}
+    assert listed["big"]["n_samples"] == 60 and listed["big"]["source"] == "imported"
+
+
+def test_an_oversized_import_is_refused_and_leaves_nothing_behind(ready, monkeypatch):
+    from server.api.routes import datasets
+
+    console, _, _ = ready
+    monkeypatch.setattr(datasets, "MAX_CSV_BYTES", 1000)
+    body = b"trial,p1_cmd_kpa,p2_cmd_kpa,x_mm,y_mm,theta_deg\n" + b"0,1,2,3,4,5\n" * 200
+    r = console.post(f"{API}/datasets/import", params={"name": "huge"}, content=body)
+    assert r.status_code == 422 and "larger than 1000 bytes" in r.json()["detail"]
+    leftovers = [p.name for p in console.state.registry.datasets_dir.iterdir()]
+    assert "huge" not in leftovers and not any(n.startswith(".import") for n in leftovers)

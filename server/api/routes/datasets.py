@@ -1,22 +1,26 @@
 """Datasets: list, collect one as a job, import a CSV recorded elsewhere.
 
 The import takes the CSV itself as the request body (``Content-Type: text/csv``) and the
-column roles as query parameters, so no multipart parser is needed.
+column roles as query parameters, so no multipart parser is needed. It is ``async`` and
+does no work on the event loop: the body streams into a child process
+(server.dataset_import) that parses it and writes the dataset folder; the store's short
+reads and writes run in the thread pool.
 """
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
+import shutil
+import uuid
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, status
+from starlette.concurrency import run_in_threadpool
 
-from hardware.dataset import Dataset
-from hardware.errors import DatasetError
 from server.api.deps import ConsoleDep, OperatorDep
 from server.api.routes.jobs import job_public
 from server.api.schemas import DatasetCollect, DatasetPublic, JobPublic
+from server.dataset_import import import_csv_stream
+from server.errors import ConflictError
 
 router = APIRouter(prefix="/datasets", tags=["datasets"])
 
@@ -55,15 +59,16 @@ async def import_dataset(
     state_columns: Annotated[str, Query(description="comma-separated")] = "x_mm,y_mm,theta_deg",
 ) -> DatasetPublic:
     """Import a CSV body (header row + numbers, with a 'trial' column)."""
-    body = await request.body()
-    if not body:
-        raise DatasetError("the request body is empty: send the CSV as text/csv")
-    if len(body) > MAX_CSV_BYTES:
-        raise DatasetError(f"the CSV is {len(body)} bytes; at most {MAX_CSV_BYTES} are accepted")
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{name}.csv"
-        path.write_bytes(body)
-        dataset = Dataset.import_csv(path, _columns(input_columns), _columns(state_columns),
-                                     source=f"api import by {operator}")
-    row = console.registry.add_dataset(dataset, name, "imported", operator)
+    registry = console.registry
+    if await run_in_threadpool(registry.dataset_name_taken, name):
+        raise ConflictError(f"a dataset named {name!r} exists already")
+    staged = registry.datasets_dir / f".import-{uuid.uuid4().hex}"
+    try:
+        await import_csv_stream(
+            request.stream(), staged, name=name, input_columns=_columns(input_columns),
+            state_columns=_columns(state_columns), source=f"api import by {operator}",
+            max_bytes=MAX_CSV_BYTES)
+        row = await run_in_threadpool(registry.add_imported_dataset, staged, name, operator)
+    finally:
+        await run_in_threadpool(shutil.rmtree, staged, True)  # gone once moved into place
     return DatasetPublic.model_validate(row)
