@@ -48,7 +48,7 @@ def _wait(client: TestClient, job_id: int) -> dict:
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         settings = Settings(data_dir=Path(tmp), scene_enabled=False, bootstrap="off")
-        with TestClient(create_app(settings)) as client:
+        with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
             r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
             dataset_id = _wait(client, r.json()["id"])["result"]["dataset_id"]
             folder = client.app.state.console.registry.get_dataset(dataset_id).path

@@ -22,7 +22,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 
 from controllers.control import METHOD_KINDS
-from hardware.errors import ConfigError, DeviceTimeoutError
+from hardware.errors import ConfigError
 from hardware.pose import Pose
 from hardware.session import RigConfig
 from hardware.version import software_version
@@ -41,6 +41,7 @@ from server.db import trials as trial_store
 from server.db.engine import Database
 from server.errors import ConflictError, UnavailableError
 from server.events import EventBus
+from server.exposure import ExposureMiddleware, ExposurePolicy
 from server.jobs import Toolkit, Worker
 from server.registry import ModelRegistry
 from server.rig import ConsoleRig
@@ -62,7 +63,6 @@ OPENAPI_URL = f"{API_PREFIX}/openapi.json"
 DASHBOARD_PATH = "/dashboard"
 
 RigOpener = Callable[[RigConfig], ConsoleRig]
-VENT_WAIT_S = 5.0  # the vent's own bound is the driver's timeout and retries
 
 
 class ConsoleState:
@@ -173,13 +173,10 @@ class ConsoleState:
         self.worker.cancel(job_id)
 
     def estop(self) -> None:
-        """The scene's E-STOP: latched and the vent sent at once; waits (bounded) for the
-        vent's reply so the panel can say whether it arrived."""
-        try:
-            self.worker.estop().vented.result(timeout=VENT_WAIT_S)
-        except TimeoutError as e:
-            raise DeviceTimeoutError(f"the e-stop is latched here, but the rig did not "
-                                     f"confirm the vent within {VENT_WAIT_S:.0f} s") from e
+        """The scene's E-STOP: latches and sends the vent at once, without waiting for its
+        reply (the panel calls it on viser's event loop); a vent that fails is logged by
+        its thread, and the latch stays."""
+        self.worker.estop()
 
     def reset_estop(self) -> None:
         self.worker.reset_estop()
@@ -277,7 +274,9 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
         limits = session.limits
         state.scene = start_scene(state, SceneConfig(
             host=settings.viser_host, port=settings.viser_port,
-            stage_limits_mm=(limits.stage_min_mm, limits.stage_max_mm)))
+            stage_limits_mm=(limits.stage_min_mm, limits.stage_max_mm),
+            handshake_refusal=ExposurePolicy.from_settings(settings).handshake_refusal,
+            authorize=settings.token_matches if settings.token_required else None))
         stack.callback(state.scene.stop)
 
     worker.start()
@@ -318,6 +317,9 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["GET", "POST", "DELETE"],
                            allow_headers=["Authorization", "Content-Type"])
+    # Outermost: a foreign Host or a change from a foreign page never reaches the app.
+    app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),
+                       open_paths=frozenset({f"{API_PREFIX}/estop"}))
     if settings.static_dir.is_dir():
         app.mount(DASHBOARD_PATH, StaticFiles(directory=settings.static_dir, html=True),
                   name="dashboard")

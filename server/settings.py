@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import secrets
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
@@ -42,8 +43,9 @@ class Settings(BaseSettings):
     )
     host: str = Field("127.0.0.1", description="bind address of the API and dashboard")
     port: int = Field(8000, ge=0, le=65535)
-    viser_host: str = Field("127.0.0.1", description="bind address of the 3D console; viser "
-                            "has no authentication, so keep it on loopback (or tunnel it)")
+    viser_host: str = Field("127.0.0.1", description="bind address of the 3D console; beyond "
+                            "loopback only with a required token (its panel then asks for "
+                            "it)")
     viser_port: int = Field(8080, ge=0, le=65535, description="the 3D console (viser)")
     scene_enabled: bool = Field(True, description="start the viser scene with the app")
     static_dir: Path = Field(REPO_STATIC_DIR, description="the dashboard's files")
@@ -60,6 +62,9 @@ class Settings(BaseSettings):
     api_token: SecretStr | None = Field(None, description="bearer token for changes")
     require_token_always: bool = Field(False, description="ask for the token on loopback too")
     cors_origins: tuple[str, ...] = Field((), description="exact origins; never '*'")
+    lan_hostnames: tuple[str, ...] = Field(
+        (), description="names the console answers to when bound beyond loopback (the Host "
+        "header must be one of them, a bind address or a loopback name)")
     operator: str = Field("operator", min_length=1, description="default operator name")
 
     bootstrap: BootstrapPreset = Field(
@@ -100,11 +105,25 @@ class Settings(BaseSettings):
         """Changes need the bearer token beyond loopback, and everywhere when asked to."""
         return self.require_token_always or not self.is_loopback
 
+    def token_matches(self, given: str | None) -> bool:
+        """Constant-time comparison with the API token (False when none is set)."""
+        expected = self.api_token.get_secret_value() if self.api_token else ""
+        return bool(expected and given) and secrets.compare_digest(
+            str(given).encode(), expected.encode())
+
     def check_serving(self) -> None:
-        """Refuse to serve without a token where one is required (and refuse weak ones)."""
+        """Refuse to serve without a token where one is required (and refuse weak ones),
+        and the 3D console beyond loopback unless a token is required and set."""
+        token = self.api_token.get_secret_value() if self.api_token else ""
+        if self.scene_enabled and not is_loopback_host(self.viser_host) and not (
+                self.token_required and token):
+            raise ConfigError(
+                f"the 3D console would listen on {self.viser_host}, beyond loopback, where "
+                "anyone could press its buttons: keep CATHETER_VISER_HOST on 127.0.0.1, or "
+                "set CATHETER_API_TOKEN with CATHETER_REQUIRE_TOKEN_ALWAYS=true (its panel "
+                "then asks for the token)")
         if not self.token_required:
             return
-        token = self.api_token.get_secret_value() if self.api_token else ""
         where = "always" if self.require_token_always else f"when bound to {self.host}"
         if not token:
             raise ConfigError(

@@ -12,7 +12,6 @@ busy requests.
 
 from __future__ import annotations
 
-import secrets
 from typing import Annotated
 
 from fastapi import Depends, Header, Request
@@ -38,12 +37,11 @@ async def require_operator(
 ) -> str:
     settings = console.settings
     if settings.token_required:
-        expected = settings.api_token.get_secret_value() if settings.api_token else ""
         scheme, _, given = (authorization or "").partition(" ")
         if scheme.lower() != "bearer" or not given:
             raise AuthError("this request changes the console: send Authorization: Bearer "
                             "<token>")
-        if not expected or not secrets.compare_digest(given.encode(), expected.encode()):
+        if not settings.token_matches(given):
             raise AuthError("the bearer token is wrong")
     return (x_operator or "").strip() or settings.operator
 

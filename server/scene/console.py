@@ -2,8 +2,10 @@
 
 The server calls :func:`start_scene` in its lifespan (after the worker's queue exists) and
 :meth:`SceneConsole.stop` on the way down. viser binds 127.0.0.1 by default, on its own
-port (settings ``viser_port``, 8080), because viser has no authentication of its own:
-exposing it beyond loopback would let anyone on the network move the catheter.
+port (settings ``viser_port``, 8080), because viser has no authentication of its own: the
+server refuses a host beyond loopback unless a token is required, and then the panel asks
+each client for it (``SceneConfig.authorize``). ``SceneConfig.handshake_refusal`` refuses a
+foreign Origin and an unknown Host on the websocket (server/scene/handshake.py).
 
 One refresh thread reads the backend's snapshots and maps them onto the scene and the
 panel, so every scene write comes from one place; viser's callbacks only pick targets and
@@ -16,6 +18,7 @@ import logging
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import viser
@@ -23,6 +26,7 @@ import viser
 from controllers.phantom import Phantom, load_phantom
 from hardware.limits import SafetyLimits
 from server.scene.backend import SceneBackend, TargetPose
+from server.scene.handshake import HandshakeCheck, start_guarded_viser
 from server.scene.layers import SceneLayers, frame_camera
 from server.scene.panel import ControlPanel
 from server.scene.picking import Picker
@@ -49,6 +53,10 @@ class SceneConfig:
     stage_limits_mm: tuple[float, float] = (SafetyLimits().stage_min_mm,
                                             SafetyLimits().stage_max_mm)
     geometry: CatheterGeometry = field(default_factory=CatheterGeometry)
+    # The reason to refuse a handshake with these headers (None: accept), or no check.
+    handshake_refusal: HandshakeCheck | None = None
+    # Whether a client's token may press Go, Cancel and Reset; None: no token is needed.
+    authorize: Callable[[str | None], bool] | None = None
 
 
 class SceneConsole:
@@ -60,9 +68,10 @@ class SceneConsole:
         self._backend = backend
         self._config = config
         phantom = phantom if phantom is not None else load_phantom()
-        self.server = viser.ViserServer(
-            host=config.host, port=config.port, label="Catheter console", verbose=False
-        )
+        viser_args = dict(host=config.host, port=config.port, label="Catheter console",
+                          verbose=False)
+        self.server = (viser.ViserServer(**viser_args) if config.handshake_refusal is None
+                       else start_guarded_viser(config.handshake_refusal, **viser_args))
         frame_camera(self.server, phantom)
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -71,7 +80,7 @@ class SceneConsole:
         self.layers = SceneLayers(self.server, phantom, config.geometry)
         self.panel = ControlPanel(
             self.server, backend, Picker(phantom), self._on_target,
-            config.stage_limits_mm,
+            config.stage_limits_mm, config.authorize,
         )
         self.refresh()
         self.panel.refresh_choices()

@@ -3,6 +3,11 @@
 Callbacks are plain functions, so viser runs them in its thread pool; each one only reads
 the panel's own state and calls the backend, which enqueues work for the worker thread
 and returns at once. Nothing here touches the hardware.
+
+The panel honours the REST API's token policy: where a token is required, every client
+gets an "API token" field of its own, and Go, Cancel and Reset e-stop check the pressing
+client's token on every press (a press without the right one does nothing and says why).
+The E-STOP button needs no token, as on the API.
 """
 
 from __future__ import annotations
@@ -111,8 +116,11 @@ class ControlPanel:
         picker: Picker,
         on_target: Callable[[TargetPose | None], None],
         stage_limits_mm: tuple[float, float],
+        authorize: Callable[[str | None], bool] | None = None,
     ) -> None:
         self._backend = backend
+        self._authorize = authorize
+        self._tokens: dict[int, viser.GuiTextHandle] = {}
         self._picker = picker
         self._on_target = on_target
         self._stage_limits_mm = stage_limits_mm
@@ -146,14 +154,47 @@ class ControlPanel:
             self.status_md = gui.add_markdown("Waiting for the rig...")
         with gui.add_folder("Last trial"):
             self.trial_md = gui.add_markdown(trial_markdown(None))
-        self.go.on_click(lambda _: self.submit())
-        self.cancel.on_click(lambda _: self.cancel_job())
-        self.estop.on_click(lambda _: self._call("E-stop", self._backend.estop))
-        self.reset_estop.on_click(
-            lambda _: self._call("Reset e-stop", self._backend.reset_estop)
-        )
+        self.go.on_click(lambda e: self._if_allowed(e, "Go", self.submit))
+        self.cancel.on_click(lambda e: self._if_allowed(e, "Cancel", self.cancel_job))
+        self.estop.on_click(self._press_estop)
+        self.reset_estop.on_click(lambda e: self._if_allowed(
+            e, "Reset e-stop", lambda: self._call("Reset e-stop", self._backend.reset_estop)))
+        if authorize is not None:
+            server.on_client_connect(self._add_token_field)
+            server.on_client_disconnect(self._drop_token_field)
         self.controller.on_update(lambda _: self._filter_models())
         server.scene.on_click()(lambda event: self.click(event.ray_origin, event.ray_direction))
+
+    async def _press_estop(self, _event: viser.GuiEvent) -> None:
+        """On viser's event loop, not its thread pool: a busy pool never delays the e-stop,
+        and the backend's estop only latches and sends the vent (it does not wait)."""
+        self._call("E-stop", self._backend.estop)
+
+    # ----------------------------------------------------------------- the token
+    def _add_token_field(self, client: viser.ClientHandle) -> None:
+        field = client.gui.add_text("API token", "", order=-1.0,
+                                    hint="the console's API token: Go, Cancel and Reset "
+                                    "e-stop need it (E-STOP does not)")
+        with self._lock:
+            self._tokens[client.client_id] = field
+
+    def _drop_token_field(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self._tokens.pop(client.client_id, None)
+
+    def _if_allowed(self, event: viser.GuiEvent, what: str, action: Callable[[], object]
+                    ) -> None:
+        """Run `action` when the pressing client's token passes (or none is needed)."""
+        if self._authorize is not None:
+            with self._lock:
+                field = self._tokens.get(event.client_id)
+            if not self._authorize(None if field is None else field.value.strip()):
+                log.warning("scene: %s refused: no valid token (client %s)", what,
+                            event.client_id)
+                self.message_md.content = (f"{what} refused: enter the console's API token "
+                                           "in the API token field first.")
+                return
+        action()
 
     # ----------------------------------------------------------------- actions
     def selected_target(self) -> TargetPose | None:

@@ -43,6 +43,7 @@ from server.settings import Settings
 
 WAIT_S = 15.0
 TOKEN = "s3cret-token-for-tests"
+LOCAL_URL = "http://127.0.0.1"  # the Host the console answers to (TestClient's is foreign)
 
 
 def toy_pose(p_kpa: np.ndarray, stage_mm: float) -> Pose:
@@ -451,5 +452,5 @@ def running_console(tmp_path: Path, fakes: FakeToolkit | None = None,
     app = create_app(settings, open_rig=lambda _config: session,
                      toolkit=fakes.toolkit(experiments))
     headers = {"Authorization": f"Bearer {TOKEN}"} if settings.api_token else {}
-    with TestClient(app) as client:
+    with TestClient(app, base_url=LOCAL_URL) as client:
         yield Console(client, session, fakes, headers)

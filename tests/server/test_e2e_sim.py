@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from server_fakes import LOCAL_URL
 
 pytest.importorskip("hardware.plant")
 pytest.importorskip("controllers.control")
@@ -37,7 +38,7 @@ def wait(client: TestClient, job_id: int) -> dict:
 def test_a_trial_on_the_simulated_bench_lands_in_the_store(tmp_path):
     settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off",
                         trial_steps=10, stream_interval_s=0.2)
-    with TestClient(create_app(settings)) as client:
+    with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
         r = client.post(f"{API}/datasets/collect",
                         json={"trial_sizes": [150, 150, 150], "seed": 0})
         collected = wait(client, r.json()["id"])
@@ -75,7 +76,7 @@ def test_a_trial_on_the_simulated_bench_lands_in_the_store(tmp_path):
 def test_exp1_runs_as_a_job_and_its_table_matches_the_report(tmp_path):
     pytest.importorskip("controllers.experiments")
     settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off")
-    with TestClient(create_app(settings)) as client:
+    with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
         r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
         dataset_id = wait(client, r.json()["id"])["result"]["dataset_id"]
         r = client.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": "ssm",

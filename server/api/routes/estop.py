@@ -17,10 +17,11 @@ from fastapi import APIRouter
 from hardware.errors import ConsoleError, DeviceTimeoutError
 from server.api.deps import ConsoleDep, OperatorDep
 from server.api.schemas import EStopPublic
-from server.app import VENT_WAIT_S
 from server.errors import UnavailableError
 
 router = APIRouter(prefix="/estop", tags=["e-stop"])
+
+VENT_WAIT_S = 5.0  # the vent's own bound is the driver's timeout and retries
 
 
 def _public(console: ConsoleDep, cancelled: list[int] | None = None) -> EStopPublic:

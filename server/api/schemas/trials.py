@@ -5,6 +5,8 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
+from pydantic import Field
+
 from server.api.schemas.common import PosePublic, PublicModel
 
 
@@ -27,7 +29,8 @@ class TrialPublic(PublicModel):
     time_to_stable_s: float | None
     images_used: int | None
     clipped_steps: int | None
-    fault_count: int
+    fault_count: int = Field(0, ge=0, description="rig faults the driver recovered "
+                             "during the trial (each in provenance.faults)")
     seed: int | None
     plant_config_hash: str | None
     software_version: str
