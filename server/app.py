@@ -14,6 +14,7 @@ from collections.abc import AsyncIterator, Callable
 from contextlib import ExitStack, asynccontextmanager
 from typing import Any
 
+import anyio.to_thread
 import numpy as np
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
@@ -63,6 +64,12 @@ OPENAPI_URL = f"{API_PREFIX}/openapi.json"
 DASHBOARD_PATH = "/dashboard"
 
 RigOpener = Callable[[RigConfig], ConsoleRig]
+
+
+def open_console_rig(config: RigConfig) -> ConsoleRig:
+    """The app's rig: today's session behind the protocol-1 adapter (server/rig_v1.py);
+    ``hardware.session.open_session`` itself once the hardware branch is merged."""
+    return open_session_v1(config)
 
 
 class ConsoleState:
@@ -284,7 +291,7 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     return state
 
 
-def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_session_v1,
+def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_console_rig,
                toolkit: Toolkit | None = None,
                bootstrap_progress: BootstrapProgress | None = None,
                on_ready: Callable[[ConsoleState], None] | None = None) -> FastAPI:
@@ -298,6 +305,9 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # More threads add no throughput (they share the GIL) but each one delays the
+        # event loop, which answers the e-stop and the health check.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         with ExitStack() as stack:
             app.state.console = build_console(settings, stack, open_rig, toolkit,
                                               bootstrap_progress)

@@ -3,8 +3,8 @@
 Temporary, until the hardware side of the safety work (issue 10) is merged: it gives
 hardware/session.py ``zero_targets``, ``reconnect``, ``take_fault_events`` and the version 2
 fields of ``status()``. After that merge delete this module, its one use in server/app.py
-(the default ``open_rig``) and tests/server/test_rig_v1.py, whose first test fails as soon
-as RigSession has the contract, to say so.
+(``open_console_rig``) and tests/server/test_rig_v1.py, whose test fails as soon as
+RigSession has the contract, to say so.
 
 What version 1 cannot report is what this process knows: `commanded_kpa` is the last target
 sent through this adapter, `vented` whether its last command was the vent, `latch_reason`

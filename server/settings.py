@@ -72,6 +72,9 @@ class Settings(BaseSettings):
     )
     trial_steps: int = Field(20, ge=1, le=400, description="default plan length per trial")
     max_queued_jobs: int = Field(16, ge=1, le=1000)
+    api_threads: int = Field(8, ge=1, le=200, description="threads that serve the plain "
+                             "(store-reading) routes; few, because each competes for the "
+                             "GIL with the event loop that answers the e-stop")
     stream_interval_s: float = Field(0.5, gt=0.0, le=10.0, description="SSE state period")
 
     @field_validator("camera_source", mode="before")

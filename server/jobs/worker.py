@@ -207,12 +207,15 @@ class Worker:
         vented.add_done_callback(self._after_vent)
         cancelled = ([] if active is None else [active.job_id]) + pending
         self.bus.publish("estop", latched=True, cancelled_job_ids=cancelled)
-        if pending:
-            threading.Thread(target=self._cancel_queued_rows,
-                             args=(pending, "cancelled by e-stop"), name="estop-bookkeeping",
-                             daemon=True).start()
-        log.warning("e-stop: vent sent, cancelled jobs %s", cancelled)
+        threading.Thread(target=self._record_estop, args=(cancelled, pending),
+                         name="estop-bookkeeping", daemon=True).start()
         return EStop(cancelled, vented)
+
+    def _record_estop(self, cancelled: list[int], pending: list[int]) -> None:
+        """Off the e-stop's path (the log and the store are I/O): the log line, the queued
+        jobs' rows."""
+        log.warning("e-stop: latched, vent sent, cancelled jobs %s", cancelled)
+        self._cancel_queued_rows(pending, "cancelled by e-stop")
 
     def _after_vent(self, vented: Future[None]) -> None:
         if vented.exception() is None:
