@@ -16,7 +16,6 @@ from hardware.errors import DeviceError
 from server.scene.panel import status_markdown
 
 API = "/api/v1"
-POOL_THREADS = 40  # AnyIO's default thread limiter
 
 
 def wait_until(condition, what: str) -> None:
@@ -38,8 +37,9 @@ def test_each_job_kind_runs_from_a_module_of_its_own(console_app):
 
 # --------------------------------------------------------------------------- the e-stop
 def test_the_estop_and_health_answer_while_every_pool_thread_and_the_store_are_stuck(held):
-    """50 clients' worth of slow requests hold AnyIO's 40 threads, and the store blocks
-    every write: the e-stop still latches, vents and answers, and health still answers."""
+    """Slow requests hold every thread of the API's pool (AnyIO's 40 before the cap,
+    ``api_threads`` now) with more waiting, and the store blocks every write: the e-stop
+    still latches, vents and answers, and health still answers."""
     running = held.start_held()
     queued = held.submit()
     release = threading.Event()
@@ -52,11 +52,12 @@ def test_the_estop_and_health_answer_while_every_pool_thread_and_the_store_are_s
         return []
 
     registry.list_datasets = stuck_list_datasets
+    pool = held.state.settings.api_threads
     readers = [threading.Thread(target=held.client.get, args=(f"{API}/datasets",), daemon=True)
-               for _ in range(POOL_THREADS + 10)]
+               for _ in range(pool + 10)]
     for reader in readers:
         reader.start()
-    for _ in range(POOL_THREADS):
+    for _ in range(pool):
         assert blocked_reads.acquire(timeout=WAIT_S), "the pool never filled up"
     from server.db import jobs as job_store
 
@@ -83,6 +84,14 @@ def test_the_estop_and_health_answer_while_every_pool_thread_and_the_store_are_s
     assert answers["health"]["estop_latched"] is True
     assert held.wait_job(running)["state"] == "cancelled"
     assert held.wait_job(queued)["state"] == "cancelled"
+
+
+def test_the_api_thread_pool_is_capped_to_api_threads(tmp_path):
+    import anyio.to_thread
+
+    with running_console(tmp_path, api_threads=3) as console:
+        limiter = console.client.portal.call(anyio.to_thread.current_default_thread_limiter)
+        assert limiter.total_tokens == 3
 
 
 def test_a_vent_that_fails_is_a_503_and_the_console_stays_latched(console_app):
