@@ -4,9 +4,9 @@
 ``python -m server.dataset_import``; the child spools it to a file, parses it
 (:meth:`hardware.dataset.Dataset.import_csv`), writes the dataset folder and prints one
 JSON line: ``{"ok": true}`` or ``{"error": "DatasetError", "detail": <reason>}``. A process
-of its own rather than a thread: the parse is pure Python, and in a thread its hold on the
-GIL stalled the event loop (a 50 MB CSV, measured with an asyncio ticker: up to 0.6 s in a
-thread, against scheduling noise in a child), and with it the e-stop and the health check.
+of its own rather than a thread: the parse is pure Python, and in a thread of this process
+it would hold the GIL for long stretches and stall the event loop, and with it the e-stop
+and the health check (benchmarks/bench_estop.py runs 50 MB imports as one of its loads).
 """
 
 from __future__ import annotations
