@@ -10,8 +10,8 @@ thread calls ``vent``; jobs command the rig through server.guard.GuardedRig.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from contextlib import AbstractContextManager
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -20,13 +20,18 @@ from hardware.limits import SafetyLimits
 from hardware.pose import Pose
 
 
-class RigStatusView(Protocol):
-    """``RigSession.status()``: `latch_reason` is none, estop, watchdog or sensor;
-    `sensor_faults` a bit mask (bit i: chamber i+1's sensor failed its last read)."""
+@dataclass(frozen=True)
+class RigStatusView:
+    """The fields of ``RigSession.status()`` the server reads (hardware.session.RigStatus
+    has them all); the protocol-1 adapter and the tests' fake session build this one.
+
+    `latch_reason` is none, estop, watchdog or sensor; `sensor_faults` a bit mask (bit i:
+    chamber i+1's sensor failed its last read).
+    """
 
     connected: bool
-    pressures_kpa: Sequence[float]
-    commanded_kpa: Sequence[float]
+    pressures_kpa: tuple[float, ...]
+    commanded_kpa: tuple[float, ...]
     stage_mm: float
     estop_latched: bool
     latch_reason: str

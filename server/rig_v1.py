@@ -14,33 +14,15 @@ sent through this adapter, `vented` whether its last command was the vent, `latc
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from hardware.errors import DeviceConnectionError, EStopLatchedError
-from hardware.pose import Pose
 from hardware.session import RigConfig, RigSession, open_session
-from server.rig import ConsoleRig, FaultEventView
+from server.rig import ConsoleRig, FaultEventView, RigStatusView
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class StatusV1:
-    """A RigStatus of the contract, filled from a version 1 session."""
-
-    connected: bool
-    pressures_kpa: tuple[float, ...]
-    commanded_kpa: tuple[float, ...]
-    stage_mm: float
-    estop_latched: bool
-    latch_reason: str
-    vented: bool
-    sensor_faults: int
-    time_s: float
-    last_pose: Pose | None
 
 
 class RigSessionV1:
@@ -79,9 +61,9 @@ class RigSessionV1:
     def take_fault_events(self) -> list[FaultEventView]:
         return []
 
-    def status(self) -> StatusV1:
+    def status(self) -> RigStatusView:
         s = self._session.status()
-        return StatusV1(
+        return RigStatusView(
             connected=s.connected, pressures_kpa=tuple(s.pressures_kpa),
             commanded_kpa=self._commanded, stage_mm=s.stage_mm,
             estop_latched=s.estop_latched, latch_reason="estop" if s.estop_latched else "none",

@@ -39,6 +39,7 @@ from hardware.limits import SafetyLimits
 from hardware.pose import Pose
 from server.app import create_app
 from server.jobs import ExperimentSpec, Toolkit
+from server.rig import RigStatusView
 from server.settings import Settings
 
 WAIT_S = 15.0
@@ -50,23 +51,6 @@ def toy_pose(p_kpa: np.ndarray, stage_mm: float) -> Pose:
     """Tip of the toy plant: bends sideways with p1 - p2, shortens a little with both."""
     p1, p2 = float(p_kpa[0]), float(p_kpa[1])
     return Pose(60.0 + stage_mm - 0.05 * (p1 + p2), 0.5 * (p1 - p2), 0.6 * (p1 - p2))
-
-
-@dataclass(frozen=True)
-class FakeRigStatus:
-    """RigSession.status() of the session contract."""
-
-    connected: bool
-    pressures_kpa: tuple[float, ...]
-    commanded_kpa: tuple[float, ...]
-    stage_mm: float
-    estop_latched: bool
-    latch_reason: str
-    vented: bool
-    sensor_faults: int
-    time_s: float
-    last_pose: Pose | None
-    camera_available: bool = True
 
 
 @dataclass(frozen=True)
@@ -216,10 +200,10 @@ class FakeSession:
     def now_s(self) -> float:
         return self.time_s
 
-    def status(self) -> FakeRigStatus:
+    def status(self) -> RigStatusView:
         self._link()
         p = tuple(self.pressures_kpa.tolist())
-        return FakeRigStatus(not self.closed, p, p, self.stage, self.latched,
+        return RigStatusView(not self.closed, p, p, self.stage, self.latched,
                              self.latch_reason, self.vented, self.sensor_faults, self.time_s,
                              self.last_pose)
 
