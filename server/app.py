@@ -337,7 +337,7 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
         log.warning("no dashboard: %s is not a folder", settings.static_dir)
 
     @app.get("/", include_in_schema=False)
-    def root() -> RedirectResponse:
+    async def root() -> RedirectResponse:
         return RedirectResponse(f"{DASHBOARD_PATH}/")
 
     return app

@@ -199,11 +199,12 @@ class Worker:
         """
         self.latch.trip(ESTOP_REASON)
         vented = self._venter.request()
-        with self._lock:
-            active = self._active
+        with self._lock:  # one look at both: a job is either running, queued, or not yet
+            active = self._active  # popped (and then starts cancelled, see _loop)
+            pending = list(self._queued)
+            self._queued.clear()
         if active is not None:
             active.cancel.set()
-        pending = self._take_queued()
         vented.add_done_callback(self._after_vent)
         cancelled = ([] if active is None else [active.job_id]) + pending
         self.bus.publish("estop", latched=True, cancelled_job_ids=cancelled)
@@ -290,7 +291,7 @@ class Worker:
                 job = self._queued.pop(job_id, None)
                 if job is not None:  # else: cancelled while queued
                     cancel = threading.Event()
-                    if self._stopping.is_set():
+                    if self._stopping.is_set() or self.latch.is_set():
                         cancel.set()
                     self._active = ActiveJobState(job_id, job.kind, job.params, cancel=cancel)
             if job is not None:
