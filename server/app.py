@@ -14,6 +14,7 @@ from collections.abc import AsyncIterator, Callable
 from contextlib import ExitStack, asynccontextmanager
 from typing import Any
 
+import anyio.to_thread
 import numpy as np
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
@@ -24,7 +25,7 @@ from pydantic import ValidationError
 from controllers.control import METHOD_KINDS
 from hardware.errors import ConfigError
 from hardware.pose import Pose
-from hardware.session import RigConfig, RigSession, open_session
+from hardware.session import RigConfig
 from hardware.version import software_version
 from server.api.schemas import (
     DatasetCollect,
@@ -41,7 +42,11 @@ from server.db import trials as trial_store
 from server.db.engine import Database
 from server.errors import ConflictError, UnavailableError
 from server.events import EventBus
+from server.exposure import ExposureMiddleware, ExposurePolicy
+from server.jobs import Toolkit, Worker
 from server.registry import ModelRegistry
+from server.rig import ConsoleRig
+from server.rig_v1 import open_session_v1
 from server.scene.backend import (
     ActiveJob,
     ModelChoice,
@@ -50,7 +55,6 @@ from server.scene.backend import (
     TrialOutcome,
 )
 from server.settings import Settings, get_settings
-from server.worker import Toolkit, Worker
 
 log = logging.getLogger(__name__)
 
@@ -59,13 +63,19 @@ DOCS_URL = "/api/docs"
 OPENAPI_URL = f"{API_PREFIX}/openapi.json"
 DASHBOARD_PATH = "/dashboard"
 
-RigOpener = Callable[[RigConfig], RigSession]
+RigOpener = Callable[[RigConfig], ConsoleRig]
+
+
+def open_console_rig(config: RigConfig) -> ConsoleRig:
+    """The app's rig: today's session behind the protocol-1 adapter (server/rig_v1.py);
+    ``hardware.session.open_session`` itself once the hardware branch is merged."""
+    return open_session_v1(config)
 
 
 class ConsoleState:
     """The console's parts and the operations the API and the scene share (thread-safe)."""
 
-    def __init__(self, settings: Settings, db: Database, session: RigSession,
+    def __init__(self, settings: Settings, db: Database, session: ConsoleRig,
                  registry: ModelRegistry, worker: Worker, bus: EventBus) -> None:
         self.settings = settings
         self.db = db
@@ -135,12 +145,17 @@ class ConsoleState:
 
     # ----------------------------------------------------------------- health
     def health(self) -> HealthPublic:
+        """From memory only (the worker's snapshot and latch): never waits for the rig, the
+        worker or the database, so the event loop may call it."""
         snap = self.worker.snapshot.get()
+        latch = self.worker.latch.state()
         active = self.worker.active
         return HealthPublic(
             version=software_version(), backend=self.settings.hardware_backend,
-            connected=snap.connected, estop_latched=self.worker.latched.is_set(),
-            pressures_kpa=list(snap.pressures_kpa), stage_mm=snap.stage_mm,
+            connected=snap.connected, estop_latched=latch.latched,
+            latch_reason=latch.reason, latched_at=latch.latched_at,
+            pressures_kpa=list(snap.pressures_kpa), commanded_kpa=list(snap.commanded_kpa),
+            vented=snap.vented, sensor_faults=snap.sensor_faults, stage_mm=snap.stage_mm,
             last_pose=PosePublic.from_pose(snap.last_pose), rig_time_s=snap.time_s,
             active_job_id=None if active is None else active.job_id,
             queued_jobs=len(self.worker.queued_ids()),
@@ -165,6 +180,9 @@ class ConsoleState:
         self.worker.cancel(job_id)
 
     def estop(self) -> None:
+        """The scene's E-STOP: latches and sends the vent at once, without waiting for its
+        reply (the panel calls it on viser's event loop); a vent that fails is logged by
+        its thread, and the latch stays."""
         self.worker.estop()
 
     def reset_estop(self) -> None:
@@ -180,9 +198,11 @@ class ConsoleState:
     def latest_state(self) -> SceneState:
         snap = self.worker.snapshot.get()
         workspace = self.registry.default_workspace()
+        latch = self.worker.latch.state()
         return SceneState(
             connected=snap.connected, pose=snap.last_pose, pressures_kpa=snap.pressures_kpa,
-            stage_mm=snap.stage_mm, estop_latched=self.worker.latched.is_set(),
+            stage_mm=snap.stage_mm, estop_latched=latch.latched, latch_reason=latch.reason,
+            commanded_kpa=snap.commanded_kpa, vented=snap.vented,
             backbone_mm=snap.backbone_mm,
             workspace_boundary_mm=None if workspace is None else workspace.polygon_mm,
             active_job=self._active_job(),
@@ -238,9 +258,9 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     stack.callback(db.dispose)
     migrate.upgrade(db.engine)
     with db.session() as s:
-        stale = job_store.fail_unfinished(s, "the console stopped while the job was open")
+        stale = job_store.interrupt_unfinished(s)
     if stale:
-        log.warning("%d jobs left open by an earlier run were marked failed", stale)
+        log.warning("%d jobs left open by an earlier run were marked interrupted", stale)
 
     session = open_rig(settings.rig_config())
     stack.callback(session.close)
@@ -261,7 +281,9 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
         limits = session.limits
         state.scene = start_scene(state, SceneConfig(
             host=settings.viser_host, port=settings.viser_port,
-            stage_limits_mm=(limits.stage_min_mm, limits.stage_max_mm)))
+            stage_limits_mm=(limits.stage_min_mm, limits.stage_max_mm),
+            handshake_refusal=ExposurePolicy.from_settings(settings).handshake_refusal,
+            authorize=settings.token_matches if settings.token_required else None))
         stack.callback(state.scene.stop)
 
     worker.start()
@@ -269,7 +291,7 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     return state
 
 
-def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_session,
+def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_console_rig,
                toolkit: Toolkit | None = None,
                bootstrap_progress: BootstrapProgress | None = None,
                on_ready: Callable[[ConsoleState], None] | None = None) -> FastAPI:
@@ -283,6 +305,9 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # More threads add no throughput (they share the GIL) but each one delays the
+        # event loop, which answers the e-stop and the health check.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         with ExitStack() as stack:
             app.state.console = build_console(settings, stack, open_rig, toolkit,
                                               bootstrap_progress)
@@ -302,6 +327,9 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["GET", "POST", "DELETE"],
                            allow_headers=["Authorization", "Content-Type"])
+    # Outermost: a foreign Host or a change from a foreign page never reaches the app.
+    app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),
+                       open_paths=frozenset({f"{API_PREFIX}/estop"}))
     if settings.static_dir.is_dir():
         app.mount(DASHBOARD_PATH, StaticFiles(directory=settings.static_dir, html=True),
                   name="dashboard")
@@ -309,7 +337,7 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
         log.warning("no dashboard: %s is not a folder", settings.static_dir)
 
     @app.get("/", include_in_schema=False)
-    def root() -> RedirectResponse:
+    async def root() -> RedirectResponse:
         return RedirectResponse(f"{DASHBOARD_PATH}/")
 
     return app
