@@ -28,6 +28,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
+from decimal import Decimal
 from enum import StrEnum
 from typing import Protocol
 
@@ -449,7 +450,10 @@ class FirmwareEmulator:
     def _pset(self, args: Sequence[str]) -> tuple[str, ...]:
         targets = parse_values(args, self.n_chambers, "PSET target_kpa")
         self._refuse_if_latched(Verb.PSET)
-        checked = self.limits.check_pressures(targets)
+        lim = self.limits
+        checked = lim.check_pressures(
+            [_beyond_if_rounded(w, q, (lim.min_pressure_kpa, lim.max_pressure_kpa))
+             for w, q in zip(args, targets, strict=True)]) + 0.0  # -0 is 0, as on the Uno
         if self._pump_faults_left > 0:
             self._pump_faults_left -= 1
             raise PumpFaultError(f"pump fault: {self._pump_fault_message}")
@@ -469,7 +473,9 @@ class FirmwareEmulator:
     def _move(self, args: Sequence[str]) -> tuple[str, ...]:
         (x_mm,) = parse_values(args, 1, "MOVE position_mm")
         self._refuse_if_latched(Verb.MOVE)
-        self.stage.move_to_mm(self.limits.check_stage(x_mm))
+        lim = self.limits
+        x_mm = _beyond_if_rounded(args[0], x_mm, (lim.stage_min_mm, lim.stage_max_mm))
+        self.stage.move_to_mm(lim.check_stage(x_mm))
         return (format_number(self.stage.commanded_mm, MM_DECIMALS),)
 
     def _home(self, args: Sequence[str]) -> tuple[str, ...]:
@@ -533,3 +539,12 @@ class FirmwareEmulator:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def _beyond_if_rounded(word: str, value: float, limits: tuple[float, float]) -> float:
+    """`value` (the float of `word`), moved one ulp off a limit it landed on only by
+    rounding: 60.00000000000000001 kPa is then refused as beyond 60, as the Uno's exact
+    decimal comparison refuses it. Every other value is left as it is."""
+    if value not in limits or Decimal(word) == Decimal(value):
+        return value
+    return math.nextafter(value, math.inf if Decimal(word) > Decimal(value) else -math.inf)

@@ -35,6 +35,9 @@ class LineReader:
 
     A line that outgrows MAX_REQUEST_BYTES before its newline is dropped up to that newline;
     `feed` reports it once as None, which the firmware answers with ERR MALFORMED (seq 0).
+    The Uno sees bytes one at a time, so a line is judged the same whether it arrives in
+    pieces or in one chunk: MAX_REQUEST_BYTES characters and a newline are still one line
+    (refused by its length), one character more is dropped.
     """
 
     def __init__(self) -> None:
@@ -50,6 +53,8 @@ class LineReader:
             del self._buffer[: end + 1]
             if self._dropping:
                 self._dropping = False
+            elif len(line) > MAX_REQUEST_BYTES + 1:
+                lines.append(None)
             else:
                 lines.append(line)
         if len(self._buffer) > MAX_REQUEST_BYTES:

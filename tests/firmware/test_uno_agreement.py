@@ -1,20 +1,16 @@
-"""The firmware in simavr and the emulator answer the same request lines with the same bytes,
-except where docs/firmware.md ("Where the two firmwares differ") names the difference.
+"""Byte for byte: the emulator (on its pty, in real time) and the firmware in simavr answer
+the same request lines with the same bytes, except the lines docs/protocol.md ("Where the
+two firmwares differ") names, whose answers are asserted here exactly as they differ.
 
-A first slice of the conformance suite: lines whose answers do not depend on the plant's
-state or on time, replayed in order through both."""
+Lines whose answers depend on neither noise nor timing, replayed in order through both."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from hardware.firmware import FirmwareEmulator
-from hardware.limits import SafetyLimits
-from hardware.plant import SimulatedPlant
-from hardware.plant.config import load_plant_config
-from hardware.protocol import crc8
-from hardware.simavr import LineLink, SimulatedUno
-from hardware.stage import LinearStage, StageConfig
+from hardware.protocol import crc8, encode_frame
+from hardware.stage import StageConfig
+from tests.firmware.rigs import EmulatorRig, UnoRig
 
 
 def framed(body: bytes) -> bytes:
@@ -30,38 +26,47 @@ LINES = [
     framed(b"16 HOME"), framed(b"16 HOME"), framed(b"17 HOME"), framed(b"18 MOVE 3"),
     framed(b"19 VENT"), framed(b"20 PSET 1 1"), framed(b"21 MOVE 1"), framed(b"22 HOME"),
     framed(b"23 RESET"), framed(b"24 PSET +5 .5"), framed(b"25 PSET 5. -0"),
+    framed(b"26 PSET 00 1."), framed(b"27 PSET --1 0"), framed(b"28 PSET 1.0015 0.0025"),
+    framed(b"29 PSET 60.00000000000000001 0"), framed(b"30 MOVE -0"),
+    framed(b"31 VERSION " + b"x" * 81), framed(b"32 PREAD " + b"x" * 84),
 ]
+
+def reply(seq: int, text: str) -> bytes:
+    return encode_frame(seq, text.split())
+
 
 # (emulator, firmware in simavr) for the lines whose answers differ, and why
 DIFFERENT = {
-    # limit messages: Python's float lists against the words as sent
-    LINES[17]: (b"13 ERR 5 pressure targets [75.0, 10.0] kPa outside the safety limits "
-                b"[0.0, 60.0] kPa (chamber 1)*FC\n",
-                b"13 ERR 5 pressure targets [75.000, 10.000] kPa outside the safety limits "
-                b"[0.000, 60.000] kPa (chamber 1)*EB\n"),
-    LINES[18]: (b"14 ERR 5 stage target 45.0 mm outside the soft limits [-5.0, 40.0] mm*73\n",
-                b"14 ERR 5 stage target 45 mm outside the soft limits [-5.0000, 40.0000] "
-                b"mm*D9\n"),
-    # Python formats the float -0.0 as -0.000
-    LINES[30]: (b"25 OK 5.000 -0.000*0D\n", b"25 OK 5.000 0.000*B5\n"),
+    # limit messages: Python's floats against the words as sent
+    LINES[17]: (reply(13, "ERR 5 pressure targets [75.0, 10.0] kPa outside the safety limits "
+                          "[0.0, 60.0] kPa (chamber 1)"),
+                reply(13, "ERR 5 pressure targets [75.000, 10.000] kPa outside the safety "
+                          "limits [0.000, 60.000] kPa (chamber 1)")),
+    LINES[18]: (reply(14, "ERR 5 stage target 45.0 mm outside the soft limits [-5.0, 40.0] mm"),
+                reply(14, "ERR 5 stage target 45 mm outside the soft limits [-5.0000, 40.0000] "
+                          "mm")),
+    LINES[34]: (reply(29, "ERR 5 pressure targets [60.00000000000001, 0.0] kPa outside the "
+                          "safety limits [0.0, 60.0] kPa (chamber 1)"),
+                reply(29, "ERR 5 pressure targets [60.00000000000000001, 0] kPa outside the "
+                          "safety limits [0.000, 60.000] kPa (chamber 1)")),
+    # a tie beyond the wire's 3 decimals: the emulator rounds the binary float (0.0025 is
+    # stored a hair above the tie), the firmware the decimal as sent, ties to even
+    LINES[33]: (reply(28, "OK 1.002 0.003"), reply(28, "OK 1.002 0.002")),
 }
 
 
 def test_both_firmwares_answer_alike(firmware_build: tuple[Path, Path], tmp_path: Path) -> None:
     # the stage starts 30 mm out: homing takes 6 s, so HOME and MOVE meet a homing stage on
-    # both sides (the emulator's stage moves only on TICK)
+    # both sides
     stage = StageConfig(power_on_mm=30.0)
-    emulator = FirmwareEmulator(SimulatedPlant(load_plant_config(), 0), LinearStage(stage),
-                                SafetyLimits())
-    with SimulatedUno(*firmware_build, stage_config=stage, pty_file=tmp_path / "pty") as board:
-        link = LineLink(board.port or "")
-        try:
-            for line in LINES:
-                expected = DIFFERENT.get(line)
-                answers = (emulator.respond(line), link.send_bytes(line))
-                if expected is None:
-                    assert answers[0] == answers[1], line
-                else:
-                    assert answers == expected, line
-        finally:
+    rigs = (EmulatorRig(stage=stage), UnoRig(firmware_build, tmp_path, stage=stage))
+    links = tuple(rig.link() for rig in rigs)
+    try:
+        for line in LINES:
+            answers = tuple(link.send_bytes(line) for link in links)
+            assert answers == DIFFERENT.get(line, (answers[0], answers[0])), line
+    finally:
+        for link in links:
             link.close()
+        for rig in rigs:
+            rig.stop()

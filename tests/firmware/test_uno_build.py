@@ -6,7 +6,7 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
-from hardware.simavr import LineLink, SimulatedUno
+from tests.firmware.rigs import UnoRig
 
 FLASH_BUDGET_BYTES = 28 * 1024
 RAM_BYTES = 2048
@@ -32,12 +32,15 @@ def test_flash_and_static_ram_fit(firmware_build: tuple[Path, Path]) -> None:
     assert elf.with_suffix(".hex").stat().st_size > 0
 
 
-def test_control_loop_runs_at_a_fixed_rate_and_the_stack_has_room(
-        link: LineLink, board: SimulatedUno) -> None:
-    link.values("HOME")
-    link.values("PSET", "30", "45")  # pumps, stage and serial traffic all at once
-    board.wait_simulated(1.5, keepalive=link)
-    stats = board.loop_stats()
+def test_control_loop_runs_at_a_fixed_rate_and_the_stack_has_room(uno: UnoRig) -> None:
+    link = uno.link()
+    try:
+        link.values("HOME")
+        link.values("PSET", "30", "45")  # pumps, stage and serial traffic all at once
+        uno.wait(1.5, keepalive=link)
+    finally:
+        link.close()
+    stats = uno.board.loop_stats()
     assert stats["periods"] >= 140
     # simulated time: the period is the timer's, whatever the host's load
     assert abs(stats["period_mean_us"] - 10_000.0) < 0.5

@@ -69,13 +69,15 @@ static bool refuse_if_latched(reply_t *r, PGM_P verb)
     if (!safety_latched())
         return false;
     reply_error(r, ERR_ESTOP_LATCHED);
-    reply_text_P(r, PSTR("e-stop latched: "));
+    reply_text_P(r, PSTR("e-stop latched ("));
+    reply_text_P(r, safety_reason_word(safety_reason()));
+    reply_text_P(r, PSTR("): "));
     reply_text_P(r, verb);
     reply_text_P(r, PSTR(" refused until RESET"));
     return true;
 }
 
-static bool refuse_if_sensor_fault(reply_t *r, PGM_P consequence)
+static bool refuse_if_sensor_fault(reply_t *r)
 {
     uint8_t faults = pressure_faults();
     if (!faults)
@@ -89,7 +91,6 @@ static bool refuse_if_sensor_fault(reply_t *r, PGM_P consequence)
     reply_text_P(r, PSTR("pressure sensor of chamber "));
     reply_text_uint(r, chamber);
     reply_text_P(r, PSTR(" not answering"));
-    reply_text_P(r, consequence);
     return true;
 }
 
@@ -185,7 +186,7 @@ static void do_pset(const request_t *rq, reply_t *r)
 
 static void do_pread(const request_t *rq, reply_t *r)
 {
-    if (!expect_count(rq, r, 0, PSTR("PREAD")) || refuse_if_sensor_fault(r, PSTR("")))
+    if (!expect_count(rq, r, 0, PSTR("PREAD")) || refuse_if_sensor_fault(r))
         return;
     int32_t targets[N_CHAMBERS], readings[N_CHAMBERS];
     pressure_snapshot(targets, readings);
@@ -261,8 +262,7 @@ static void do_vent(const request_t *rq, reply_t *r)
 
 static void do_reset(const request_t *rq, reply_t *r)
 {
-    if (!expect_count(rq, r, 0, PSTR("RESET")) ||
-        refuse_if_sensor_fault(r, PSTR("; latch kept until it reads again")))
+    if (!expect_count(rq, r, 0, PSTR("RESET")) || refuse_if_sensor_fault(r))
         return;
     safety_clear();
     reply_ok(r);

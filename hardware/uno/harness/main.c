@@ -10,7 +10,8 @@
  * stdin and answers each with one line starting with '@':
  *   reset              a reset / brown-out: the MCU restarts, EEPROM and the plant stay
  *   sensor <i> fail|ok chamber i's sensor output reads 0 V (open wire) / works again
- *   hang               stops the control loop's timer (a firmware hang)
+ *   hang               stops the control loop's timer (a firmware hang); answers 40 ms
+ *                      of simulated time later, once the stall guard has tripped
  *   switch pressed|open|free  the home switch stuck (a broken wire reads pressed) / free
  *   state              simulated time, pressures, valves, stage, switch, resets
  *   stats              control-loop period and busy time since start, untouched RAM
@@ -42,6 +43,8 @@
 #define CONTROL_POLL_CYCLES 16000 /* 1 ms: stdin, trace and pacing interval */
 #define TRACE_PERIOD_S 0.01
 #define BOOT_S 0.05 /* simulated time the firmware runs before the pty is announced */
+#define HANG_ANSWER_S 0.04 /* past the firmware's 30 ms stall guard, long before its 250 ms
+                              hardware watchdog */
 #define TIMER1_TCCR1B_ADDR 0x81
 #define STACK_PAINT 0xC5 /* hardware/uno/firmware/main.c */
 
@@ -259,6 +262,12 @@ static void run_command(harness_t *h, char *line)
         printf("@ok reset\n");
     } else if (!strcmp(word, "hang")) {
         write_io(h->avr, TIMER1_TCCR1B_ADDR, 0); /* no clock: the control interrupt stops */
+        /* answer once the stall guard has tripped, so the host's next request meets the
+         * stalled board, not the running or the already reset one */
+        double stalled_s = sim_seconds(h) + HANG_ANSWER_S;
+        while (sim_seconds(h) < stalled_s)
+            if (!run_slice(h))
+                exit(3);
         printf("@ok hang\n");
     } else if (!strcmp(word, "state")) {
         print_state(h);
