@@ -15,8 +15,9 @@ def status(link: LineLink) -> FirmwareStatus:
     return FirmwareStatus.from_words(link.values("STATUS"))
 
 
-def latched_refusal(verb: str, reason: str) -> str:
-    return f"e-stop latched ({reason}): {verb} refused until RESET"
+def latched_refusal(verb: str) -> str:
+    """The same words whatever the reason (STATUS's latch_reason says which)."""
+    return f"e-stop latched: {verb} refused until RESET"
 
 
 # ----------------------------------------------------------------- the latch
@@ -28,7 +29,7 @@ def test_vent_latches_until_reset_and_reset_leaves_it_vented(rig: Rig, link: Lin
     for verb, args in (("PSET", ("1", "1")), ("MOVE", ("5",)), ("HOME", ())):
         reply = link.ask(verb, *args)
         assert (reply.code, reply.message) == (ErrorCode.ESTOP_LATCHED,
-                                               latched_refusal(verb, "estop"))
+                                               latched_refusal(verb))
     for verb in ("STATUS", "PREAD", "SREAD", "VERSION", "LIMITS", "VENT"):
         assert link.ask(verb).ok, verb
     s = status(link)
@@ -92,7 +93,7 @@ def test_the_watchdog_is_fed_by_any_verb_and_fires_after_silence(
         assert (s.estop_latched, s.latch_reason, s.vented, s.targets_kpa) == (
             True, LatchReason.WATCHDOG, True, (0.0, 0.0))
         reply = link.ask("PSET", "1", "1")
-        assert reply.message == latched_refusal("PSET", "watchdog")
+        assert reply.message == latched_refusal("PSET")
         link.values("RESET")
         assert not status(link).estop_latched
 

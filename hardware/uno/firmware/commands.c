@@ -69,9 +69,7 @@ static bool refuse_if_latched(reply_t *r, PGM_P verb)
     if (!safety_latched())
         return false;
     reply_error(r, ERR_ESTOP_LATCHED);
-    reply_text_P(r, PSTR("e-stop latched ("));
-    reply_text_P(r, safety_reason_word(safety_reason()));
-    reply_text_P(r, PSTR("): "));
+    reply_text_P(r, PSTR("e-stop latched: "));
     reply_text_P(r, verb);
     reply_text_P(r, PSTR(" refused until RESET"));
     return true;
