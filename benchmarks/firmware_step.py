@@ -1,12 +1,13 @@
-"""Pressure steps on the firmware in simavr, beside the Python plant's pump model.
+"""Pressure steps on the firmware in simavr, beside the emulator, on the same chamber model.
 
     .venv/bin/python -m benchmarks.firmware_step [--seed N] [--hold-s S]
 
 Both chambers step from vented (0 kPa) to 25 / 40 kPa, then to 10 / 20 kPa. The firmware in
 simavr regulates the harness's chamber model (the Python plant's pump, leak and vent
-figures, default_plant.json) through its step pins; the Python side is the emulator's own
-plant (hardware.plant.SimulatedPlant) given the same targets in 10 ms substeps. Metrics come
-from the true chamber pressures sampled every 10 ms of simulated time:
+figures, default_plant.json) through its step pins; the emulator (hardware.firmware, ticked)
+takes the same PSETs and a TICK 10 per sample, and its plant (hardware.plant.SimulatedPlant)
+runs the same pump, leak and vent figures under the plant's own SyringePump loop. Metrics
+come from the true chamber pressures sampled every 10 ms of simulated time:
 
 - rise time: 10 % to 90 % of the step;
 - overshoot: the peak beyond the target, in % of the step;
@@ -30,9 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
+from hardware.firmware import FirmwareEmulator
+from hardware.limits import SafetyLimits
 from hardware.plant import SimulatedPlant
 from hardware.plant.config import load_plant_config
+from hardware.protocol import Reply, Request, next_seq
 from hardware.simavr import LineLink, SimulatedUno, build, missing_toolchain
+from hardware.stage import LinearStage, StageConfig
 
 STEPS_KPA = ((25.0, 40.0), (10.0, 20.0))
 SAMPLE_S = 0.01
@@ -80,17 +85,28 @@ def firmware_run(seed: int, hold_s: float) -> tuple[list[list[StepMetrics]], dic
     return _metrics(t_s, pressures, starts, hold_s), stats
 
 
-def plant_run(seed: int, hold_s: float) -> list[list[StepMetrics]]:
-    """The same steps on the emulator's plant (its SyringePump loop per chamber)."""
-    plant = SimulatedPlant(load_plant_config(), seed)
+def emulator_run(seed: int, hold_s: float) -> list[list[StepMetrics]]:
+    """The same steps on the emulator (hardware.firmware) and its plant, through the protocol:
+    PSET, then a TICK 10 per sample."""
+    firmware = FirmwareEmulator(SimulatedPlant(load_plant_config(), seed),
+                                LinearStage(StageConfig()), SafetyLimits())  # ticked clock
+    seq = 0
+
+    def send(verb: str, *args: str) -> None:
+        nonlocal seq
+        seq = next_seq(seq)
+        reply = Reply.decode(firmware.respond(Request(seq, verb, args).encode()))
+        if not reply.ok:
+            raise RuntimeError(f"the emulator refused {verb}: {reply.message}")
+
     t, samples, starts = 0.0, [], []
     for targets in STEPS_KPA:
-        plant.set_pressure_targets_kpa(list(targets))
+        send("PSET", *(f"{q:.3f}" for q in targets))
         starts.append(t)
         for _ in range(round(hold_s / SAMPLE_S)):
-            plant.step(SAMPLE_S)
+            send("TICK", str(round(SAMPLE_S * 1000)))
             t += SAMPLE_S
-            samples.append((t, *plant.true_pressures_kpa()))
+            samples.append((t, *firmware.plant.true_pressures_kpa()))
     rows = np.array(samples)
     return _metrics(rows[:, 0], rows[:, 1:3], starts, hold_s)
 
@@ -115,13 +131,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skipped: the firmware in simavr needs {reason}")
         return 0
     firmware, stats = firmware_run(args.seed, args.hold_s)
-    plant = plant_run(args.seed, args.hold_s)
+    emulator = emulator_run(args.seed, args.hold_s)
     print("| step | chamber | rise s (firmware / emulator) | overshoot % | steady error kPa |")
     print("|---|---|---|---|---|")
     before = (0.0, 0.0)
     for i, targets in enumerate(STEPS_KPA):
         for c in range(2):
-            f, p = firmware[i][c], plant[i][c]
+            f, p = firmware[i][c], emulator[i][c]
             print(f"| {before[c]:g} -> {targets[c]:g} kPa | {c + 1} | {f.rise_s:.2f} / "
                   f"{p.rise_s:.2f} | {f.overshoot_pct:.1f} / {p.overshoot_pct:.1f} | "
                   f"{f.steady_error_kpa:+.3f} / {p.steady_error_kpa:+.3f} |")
