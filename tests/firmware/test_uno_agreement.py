@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hardware.protocol import crc8, encode_frame
+from hardware.protocol import FirmwareInfo, crc8, encode_frame
 from hardware.stage import StageConfig
 from tests.firmware.rigs import EmulatorRig, UnoRig
+from tests.hardware.test_firmware import doc_rows
 
 
 def framed(body: bytes) -> bytes:
@@ -70,3 +71,30 @@ def test_both_firmwares_answer_alike(firmware_build: tuple[Path, Path], tmp_path
             link.close()
         for rig in rigs:
             rig.stop()
+
+
+def test_the_spec_examples_are_what_the_uno_answers(uno: UnoRig) -> None:
+    """docs/protocol.md's example rows that depend on no plant state, through the firmware in
+    simavr (tests/hardware/test_firmware.py replays them through the emulator). Not here: the
+    emulator's own rows (a pump fault, TICK in its real clock, its VERSION id) and the
+    limit message, whose words differ (above)."""
+    rows = doc_rows()
+    by_request = {row.split("*")[0]: row for row in rows}
+    link = uno.link()
+
+    def replay(request: str) -> None:
+        line = by_request.get(request, request)
+        assert link.send_bytes(line.encode() + b"\n").decode() == rows[line] + "\n", request
+
+    try:
+        for request in ("2 LIMITS", "15 MOVE 5.0000", "16 FLY", "21 TICK 500", "5 HOME",
+                        "7 VENT", "14 PSET 1.000 1.000", "8 RESET", "3 PREAD*00", "3 PREAD"):
+            replay(request)
+        uno.fail_sensor(2)
+        uno.wait(0.05)
+        replay("17 PREAD")
+        replay("18 RESET")
+        info = FirmwareInfo.from_words(link.values("VERSION"))
+        assert (info.protocol_version, info.n_chambers, info.watchdog_ms) == (2, 2, 2000)
+    finally:
+        link.close()
