@@ -30,6 +30,7 @@ LINES = [
     framed(b"26 PSET 00 1."), framed(b"27 PSET --1 0"), framed(b"28 PSET 1.0015 0.0025"),
     framed(b"29 PSET 60.00000000000000001 0"), framed(b"30 MOVE -0"),
     framed(b"31 VERSION " + b"x" * 81), framed(b"32 PREAD " + b"x" * 84),
+    framed(b"33 VERSION it's"),
 ]
 
 def reply(seq: int, text: str) -> bytes:
@@ -53,6 +54,9 @@ DIFFERENT = {
     # a tie beyond the wire's 3 decimals: the emulator rounds the binary float (0.0025 is
     # stored a hair above the tie), the firmware the decimal as sent, ties to even
     LINES[33]: (reply(28, "OK 1.002 0.003"), reply(28, "OK 1.002 0.002")),
+    # a quote inside a quoted word: Python's repr switches to double quotes
+    LINES[38]: (reply(33, "ERR 4 VERSION needs 0 fields, got 1: \"it's\""),
+                reply(33, "ERR 4 VERSION needs 0 fields, got 1: 'it's'")),
 }
 
 
