@@ -11,7 +11,7 @@ torch."""
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -54,24 +54,23 @@ def console(uno: UnoRig, tmp_path: Path,
         yield client
 
 
-def health_when(client: TestClient, ready, what: str) -> dict:
+def until(fetch: Callable[[], dict], ready: Callable[[dict], bool], what: str) -> dict:
+    """`fetch()` again until `ready` says yes (AssertionError naming `what` after WAIT_S)."""
     deadline = time.monotonic() + WAIT_S
-    while time.monotonic() < deadline:
-        health = client.get(f"{API}/health").json()
-        if ready(health):
-            return health
+    while not ready(value := fetch()):
+        assert time.monotonic() < deadline, f"never {what}: {value}"
         time.sleep(0.05)
-    raise AssertionError(f"health never showed {what}: {health}")
+    return value
+
+
+def health_when(client: TestClient, ready: Callable[[dict], bool], what: str) -> dict:
+    return until(lambda: client.get(f"{API}/health").json(), ready, f"health showed {what}")
 
 
 def finished(client: TestClient, job_id: int) -> dict:
-    deadline = time.monotonic() + WAIT_S
-    while time.monotonic() < deadline:
-        job = client.get(f"{API}/jobs/{job_id}").json()
-        if job["state"] in ("succeeded", "failed", "cancelled"):
-            return job
-        time.sleep(0.05)
-    raise AssertionError(f"job {job_id} never finished: {job}")
+    return until(lambda: client.get(f"{API}/jobs/{job_id}").json(),
+                 lambda job: job["state"] in ("succeeded", "failed", "cancelled"),
+                 f"job {job_id} finished")
 
 
 def test_the_console_runs_on_the_emulated_board_without_a_camera(
