@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -29,7 +30,7 @@ KEEPALIVE_S = 0.25  # a STATUS this often while a test waits with a keepalive
 POLL_S = 0.02
 
 
-class Rig:
+class Rig(ABC):
     """What a test does to a rig besides talking to it over its pty."""
 
     kind: str
@@ -41,39 +42,44 @@ class Rig:
         """A new raw line link on the rig's pty (the caller closes it)."""
         return LineLink(self.port)
 
+    @abstractmethod
     def reset(self) -> None:
         """A reset or brown-out mid-session: the board restarts, the latch record stays."""
-        raise NotImplementedError
 
+    @abstractmethod
     def fail_sensor(self, chamber: int, failed: bool = True) -> None:
         """Chamber `chamber`'s (1-based) pressure sensor stops answering, or answers again."""
-        raise NotImplementedError
 
+    @abstractmethod
     def clock_s(self) -> float:
         """The rig's own time in s (sends nothing on the serial line)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def valves_open(self) -> tuple[bool, bool]:
-        raise NotImplementedError
+        """Both vent valves on the board, True = open (sends nothing on the line)."""
 
+    @abstractmethod
     def true_pressures_kpa(self) -> tuple[float, float]:
-        raise NotImplementedError
+        """The chambers' true pressures in kPa, without sensor noise."""
 
+    @abstractmethod
     def carriage_mm(self) -> float:
-        raise NotImplementedError
+        """The carriage in the world frame, mm (0 at the home switch)."""
 
+    @abstractmethod
     def switch_pressed(self) -> bool:
-        raise NotImplementedError
+        """Whether the home switch reads pressed."""
 
+    @abstractmethod
     def internal_fault(self) -> str:
         """Make the firmware answer the next requests ERR 9 INTERNAL; the message it will
         give. A difference: the emulator's cause is an injected pump fault (one PSET), the
         real firmware's a stalled control loop (every verb but VENT, until its hardware
         watchdog resets the board 250 ms later)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def stop(self) -> None:
-        raise NotImplementedError
+        """Stop the rig; its pty goes away."""
 
     def wait(self, duration_s: float, keepalive: LineLink | None = None,
              keepalive_verb: str = "STATUS") -> list[tuple[float, float, float]]:
