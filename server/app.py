@@ -25,7 +25,7 @@ from pydantic import ValidationError
 from controllers.control import METHOD_KINDS
 from hardware.errors import ConfigError
 from hardware.pose import Pose
-from hardware.session import RigConfig
+from hardware.session import RigConfig, open_session
 from hardware.version import software_version
 from server.api.schemas import (
     DatasetCollect,
@@ -46,7 +46,6 @@ from server.exposure import ExposureMiddleware, ExposurePolicy
 from server.jobs import Toolkit, Worker
 from server.registry import ModelRegistry
 from server.rig import ConsoleRig
-from server.rig_v1 import open_session_v1
 from server.scene.backend import (
     ActiveJob,
     ModelChoice,
@@ -67,9 +66,8 @@ RigOpener = Callable[[RigConfig], ConsoleRig]
 
 
 def open_console_rig(config: RigConfig) -> ConsoleRig:
-    """The app's rig: today's session behind the protocol-1 adapter (server/rig_v1.py);
-    ``hardware.session.open_session`` itself once the hardware branch is merged."""
-    return open_session_v1(config)
+    """The app's rig: ``hardware.session.open_session`` (the simulated bench by default)."""
+    return open_session(config)
 
 
 class ConsoleState:

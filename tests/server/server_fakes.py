@@ -37,9 +37,9 @@ from hardware.errors import (
 )
 from hardware.limits import SafetyLimits
 from hardware.pose import Pose
+from hardware.session import FaultEvent, RigStatus
 from server.app import create_app
 from server.jobs import ExperimentSpec, Toolkit
-from server.rig import RigStatusView
 from server.settings import Settings
 
 WAIT_S = 15.0
@@ -53,19 +53,11 @@ def toy_pose(p_kpa: np.ndarray, stage_mm: float) -> Pose:
     return Pose(60.0 + stage_mm - 0.05 * (p1 + p2), 0.5 * (p1 - p2), 0.6 * (p1 - p2))
 
 
-@dataclass(frozen=True)
-class FakeFaultEvent:
-    """A fault the driver recovered (kind timeout, garbled, reconnect, camera)."""
-
-    kind: str
-    message: str
-    time_s: float
-
-
 class FakeSession:
     """A RigSession look-alike on a virtual clock; vent latches like the firmware does."""
 
     is_simulated = True
+    has_camera = True
     n_inputs = 2
 
     def __init__(self) -> None:
@@ -87,13 +79,13 @@ class FakeSession:
         self.plugged = True  # the port is there (reconnect succeeds)
         self.linked = True  # the session's link works
         self.reconnects = 0
-        self.fault_events: list[FakeFaultEvent] = []
+        self.fault_events: list[FaultEvent] = []
         self.next_error: ConsoleError | None = None
 
     # ----------------------------------------------------------------- fault injection
     def recover_fault(self, kind: str, message: str) -> None:
         """A fault the driver's retries recovered: the job goes on, the event is queued."""
-        self.fault_events.append(FakeFaultEvent(kind, message, self.time_s))
+        self.fault_events.append(FaultEvent(kind, message, self.time_s))
 
     def unplug(self) -> None:
         self.plugged = self.linked = False
@@ -157,7 +149,7 @@ class FakeSession:
         self.reconnects += 1
         self.recover_fault("reconnect", "fake: reopened the port")
 
-    def take_fault_events(self) -> list[FakeFaultEvent]:
+    def take_fault_events(self) -> list[FaultEvent]:
         events, self.fault_events = self.fault_events, []
         return events
 
@@ -200,12 +192,14 @@ class FakeSession:
     def now_s(self) -> float:
         return self.time_s
 
-    def status(self) -> RigStatusView:
+    def status(self) -> RigStatus:
         self._link()
         p = tuple(self.pressures_kpa.tolist())
-        return RigStatusView(not self.closed, p, p, self.stage, self.latched,
-                             self.latch_reason, self.vented, self.sensor_faults, self.time_s,
-                             self.last_pose)
+        return RigStatus(connected=not self.closed, pressures_kpa=p, stage_mm=self.stage,
+                         estop_latched=self.latched, time_s=self.time_s,
+                         last_pose=self.last_pose, commanded_kpa=p,
+                         latch_reason=self.latch_reason, vented=self.vented,
+                         sensor_faults=self.sensor_faults, camera_available=True)
 
     def backbone_mm(self) -> np.ndarray:
         tip = toy_pose(self.pressures_kpa, self.stage)
