@@ -392,7 +392,7 @@ class FirmwareEmulator:
 
     def _refuse_if_latched(self, verb: Verb) -> None:
         if self.estop_latched:
-            raise EStopLatchedError(f"e-stop latched ({self._latch}): {verb} refused until RESET")
+            raise EStopLatchedError(f"e-stop latched: {verb} refused until RESET")
 
     def _apply_pending_vent(self) -> None:
         if self._vent_requested.is_set():

@@ -189,7 +189,7 @@ def test_a_sensor_failure_vents_latches_and_ends_the_trial(rig: Rig) -> None:
     assert status.sensor_faults == 0b10 and status.commanded_kpa == (0.0, 0.0)
     with pytest.raises(SensorFaultError):
         rig.session.reset_estop()  # refused while the sensor still fails
-    with rig.session.claim("operator"), pytest.raises(EStopLatchedError, match="sensor"):
+    with rig.session.claim("operator"), pytest.raises(EStopLatchedError, match="ESTOP_LATCHED"):
         rig.session.set_pressures_kpa([10.0, 10.0])
     rig.firmware.restore_sensor(2)
     with rig.session.claim("operator"):
