@@ -52,8 +52,7 @@ class SimulatedBench:
         plant = firmware.plant
         port = firmware.start()
         try:
-            camera = SimulatedCamera(plant.backbone_mm, SimCameraConfig(), camera_seed(
-                config.seed))
+            camera = build_camera(plant, config.seed)
             calibration = camera.calibrate()
         except Exception:
             firmware.stop()
@@ -105,9 +104,11 @@ def build_firmware(plant_config: PlantConfig, seed: int, limits: SafetyLimits, *
                             clock_mode=clock_mode, on_vent_arrival=on_vent_arrival)
 
 
-def camera_seed(seed: int) -> np.random.SeedSequence:
-    """The camera's stream of `seed` (independent of the plant's)."""
-    return np.random.SeedSequence(seed).spawn(2)[1]
+def build_camera(plant: SimulatedPlant, seed: int) -> SimulatedCamera:
+    """The overhead camera of `seed` (its own stream, independent of the plant's) looking at
+    `plant`: the bench's, and the standalone rig's (which serves it as a snapshot URL)."""
+    camera_seed = np.random.SeedSequence(seed).spawn(2)[1]
+    return SimulatedCamera(plant.backbone_mm, SimCameraConfig(), camera_seed)
 
 
 def plant_tracking_errors(n_poses: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,7 @@ from typing import Literal, Protocol
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hardware.camera import CameraCalibration, FrameSource, MarkerTracker, OpenCVFrameSource
+from hardware.camera import CameraCalibration, FrameSource, MarkerTracker, open_frame_source
 from hardware.driver import FaultEvent, FaultKind, RigDriver
 from hardware.errors import (
     CameraUnavailableError,
@@ -59,7 +59,8 @@ class RigConfig(BaseModel):
 
     backend: Literal["simulated", "serial"] = "simulated"
     serial_port: str | None = Field(None, description="device path or pyserial URL (serial)")
-    camera_source: int | str | None = Field(None, description="cv2 device index or path; "
+    camera_source: int | str | None = Field(None, description="cv2 device index, path, "
+                                            "stream or http(s) snapshot URL; "
                                             "none for a rig without camera (serial)")
     calibration_path: Path | None = Field(None, description="camera calibration JSON (serial)")
     plant_config_path: Path | None = Field(None, description="plant config JSON (simulated)")
@@ -481,7 +482,7 @@ def open_session(config: RigConfig | None = None, *,
     try:
         if config.camera_source is not None and config.calibration_path is not None:
             tracker = MarkerTracker(CameraCalibration.load(config.calibration_path))
-            camera = OpenCVFrameSource(config.camera_source)
+            camera = open_frame_source(config.camera_source)
             camera = camera_wrapper(camera) if camera_wrapper is not None else camera
     except Exception:
         driver.close()

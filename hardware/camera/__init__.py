@@ -12,6 +12,7 @@ from hardware.camera.calibration import (
     calibrate_from_board,
 )
 from hardware.camera.frames import FrameError, FrameSource, OpenCVFrameSource, check_frame
+from hardware.camera.snapshot import HttpSnapshotFrameSource, open_frame_source
 from hardware.camera.tracker import (
     MARKER_NAMES,
     HsvRange,
@@ -29,6 +30,7 @@ __all__ = [
     "FrameError",
     "FrameSource",
     "HsvRange",
+    "HttpSnapshotFrameSource",
     "MarkerGeometryError",
     "MarkerNotVisibleError",
     "MarkerSpec",
@@ -36,4 +38,5 @@ __all__ = [
     "OpenCVFrameSource",
     "calibrate_from_board",
     "check_frame",
+    "open_frame_source",
 ]

@@ -5,6 +5,13 @@ Plant, stage and firmware of one seed serve one pty in real time (no TICK), with
 watchdog, until SIGTERM or Ctrl-C. The console's serial backend opens it as it opens an Uno
 (``CATHETER_HARDWARE_BACKEND=serial``, ``CATHETER_SERIAL_PORT=<the printed path>``), so the
 rig outlives a console that crashes, and the watchdog can be seen to act.
+
+With ``--camera-port`` the rig's simulated overhead camera is served as an IP camera's
+snapshot URL (``http://127.0.0.1:<port>/snapshot.jpg``, one fresh JPEG per GET), and
+``--calibration-out`` writes its calibration JSON: the console reads it with
+``CATHETER_CAMERA_SOURCE=<the URL>`` and ``CATHETER_CALIBRATION_PATH=<the file>``, as it
+would read a lab's network camera. stdout says ``<pty path>`` on its first line and, with a
+camera, ``camera <url>`` on the second.
 """
 
 from __future__ import annotations
@@ -19,8 +26,9 @@ import threading
 from pathlib import Path
 from typing import TextIO
 
-from hardware.bench import build_firmware
-from hardware.errors import ConsoleError
+from hardware.bench import build_camera, build_firmware
+from hardware.camera.snapshot_server import SnapshotServer
+from hardware.errors import ConfigError, ConsoleError
 from hardware.firmware.emulator import ClockMode
 from hardware.limits import SafetyLimits
 from hardware.plant import load_plant_config
@@ -40,10 +48,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vent-log", type=Path, default=None,
                         help="append the time.monotonic() arrival of every VENT line, one a "
                              "line (for the e-stop latency benchmark)")
+    parser.add_argument("--camera-port", type=int, default=None,
+                        help="serve the simulated camera at http://127.0.0.1:PORT/snapshot.jpg "
+                             "(0: a free port; the URL is printed); default: no camera")
+    parser.add_argument("--calibration-out", type=Path, default=None,
+                        help="write the camera's calibration JSON here (needs --camera-port)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Serve until SIGTERM or SIGINT; prints the pty's path first."""
+    """Serve until SIGTERM or SIGINT; prints the pty's path first (and the camera's URL)."""
+    if args.calibration_out is not None and args.camera_port is None:
+        raise ConfigError("--calibration-out needs --camera-port (no camera, no calibration)")
     stop = threading.Event()
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda *_: stop.set())
@@ -55,12 +70,22 @@ def run(args: argparse.Namespace) -> int:
             load_plant_config(args.plant_config), args.seed, SafetyLimits(),
             watchdog_ms=args.watchdog_ms, clock_mode=ClockMode.REAL,
             on_vent_arrival=None if vent_log is None else _line_writer(vent_log))
+        camera_url = None
+        if args.camera_port is not None:
+            camera = build_camera(firmware.plant, args.seed)
+            if args.calibration_out is not None:
+                camera.calibrate().save(args.calibration_out)
+            snapshots = SnapshotServer(camera, port=args.camera_port)
+            camera_url = snapshots.start()
+            stack.callback(snapshots.stop)
         path = firmware.start()
         stack.callback(firmware.stop)
         if args.port_file is not None:
             _write_atomically(args.port_file, path + "\n")
             stack.callback(args.port_file.unlink, missing_ok=True)
         print(path, flush=True)
+        if camera_url is not None:
+            print(f"camera {camera_url}", flush=True)
         log.info("standalone rig on %s (seed %d, watchdog %d ms); SIGTERM or Ctrl-C stops it",
                  path, args.seed, args.watchdog_ms)
         stop.wait()

@@ -150,3 +150,30 @@ def test_catheter_emulate_is_the_same_program(tmp_path: Path) -> None:
             assert session.status().connected
     finally:
         assert stop(running, signal.SIGINT) == 0
+
+
+def test_its_camera_is_a_snapshot_url_the_serial_backend_reads(tmp_path: Path) -> None:
+    calibration = tmp_path / "camera.json"
+    running = start_emulator(tmp_path, sys.executable, "-m", "hardware.firmware", "--seed", "3",
+                             "--camera-port", "0", "--calibration-out", str(calibration))
+    try:
+        word, url = running.process.stdout.readline().split()
+        assert word == "camera" and url.startswith("http://127.0.0.1:")
+        config = RigConfig(backend="serial", serial_port=running.port, camera_source=url,
+                           calibration_path=calibration)
+        with open_session(config) as session:
+            assert session.has_camera and session.status().camera_available
+            rest = session.measure_pose()
+            session.set_pressures_kpa([45.0, 5.0])
+            session.wait_s(1.5)  # real time: the rig bends on its own meanwhile
+            bent = session.measure_pose()
+            assert bent.y_mm - rest.y_mm > 10.0 and bent.theta_deg - rest.theta_deg > 10.0
+            assert session.status().last_pose == bent
+    finally:
+        stop(running)
+
+
+def test_a_calibration_without_a_camera_is_refused() -> None:
+    done = subprocess.run([sys.executable, "-m", "hardware.firmware", "--calibration-out",
+                           "x.json"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "--calibration-out needs --camera-port" in done.stderr
