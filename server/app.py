@@ -23,7 +23,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 
 from controllers.control import METHOD_KINDS
-from hardware.errors import ConfigError
+from hardware.errors import CameraUnavailableError, ConfigError
 from hardware.pose import Pose
 from hardware.session import RigConfig, open_session
 from hardware.version import software_version
@@ -85,8 +85,16 @@ class ConsoleState:
         self._last_outcome: TrialOutcome | None = None
 
     # ----------------------------------------------------------------- submissions
+    def _need_camera(self, job: str) -> None:
+        """Refuse at once, by name, a job that needs the tip pose on a rig without camera."""
+        if not self.session.has_camera:
+            raise CameraUnavailableError(
+                f"this rig has no camera ({self.settings.hardware_backend} backend without "
+                f"CATHETER_CAMERA_SOURCE): {job} needs the tip pose from camera images")
+
     def submit_trial(self, request: JobCreate, operator: str) -> int:
-        """Check the model and the target now (clear 4xx), then queue the trial."""
+        """Check the camera, the model and the target now (clear 4xx), then queue the trial."""
+        self._need_camera("a trial")
         row = self.registry.resolve(request.controller, request.model_id)
         stage_mm = self.worker.snapshot.get().stage_mm + request.stage_offset_mm
         self.registry.check_reachable(row, request.target.x_mm, request.target.y_mm, stage_mm)
@@ -102,6 +110,7 @@ class ConsoleState:
         return lambda name: name in pending or stored(name)
 
     def submit_collect(self, request: DatasetCollect, operator: str) -> int:
+        self._need_camera("a collection")
         taken = self._name_taken("collect", self.registry.dataset_name_taken)
         name = request.name or self.registry.unique_name("collected", taken)
         if taken(name):
@@ -121,7 +130,9 @@ class ConsoleState:
                                   operator)
 
     def submit_experiment(self, request: ExperimentCreate, operator: str) -> int:
-        """Check the runner and every controller's model now, then queue the experiment."""
+        """Check the camera, the runner and every controller's model now, then queue the
+        experiment."""
+        self._need_camera("an experiment")
         spec = self.worker.toolkit.experiments.get(request.experiment)
         if spec is None:
             raise UnavailableError(
@@ -154,6 +165,7 @@ class ConsoleState:
             latch_reason=latch.reason, latched_at=latch.latched_at,
             pressures_kpa=list(snap.pressures_kpa), commanded_kpa=list(snap.commanded_kpa),
             vented=snap.vented, sensor_faults=snap.sensor_faults, stage_mm=snap.stage_mm,
+            camera_available=snap.camera_available,
             last_pose=PosePublic.from_pose(snap.last_pose), rig_time_s=snap.time_s,
             active_job_id=None if active is None else active.job_id,
             queued_jobs=len(self.worker.queued_ids()),
@@ -201,7 +213,7 @@ class ConsoleState:
             connected=snap.connected, pose=snap.last_pose, pressures_kpa=snap.pressures_kpa,
             stage_mm=snap.stage_mm, estop_latched=latch.latched, latch_reason=latch.reason,
             commanded_kpa=snap.commanded_kpa, vented=snap.vented,
-            backbone_mm=snap.backbone_mm,
+            camera_available=snap.camera_available, backbone_mm=snap.backbone_mm,
             workspace_boundary_mm=None if workspace is None else workspace.polygon_mm,
             active_job=self._active_job(),
         )

@@ -19,6 +19,7 @@ import numpy as np
 
 from hardware.errors import EStopLatchedError
 from hardware.pose import Pose
+from hardware.session import RigStatus
 from server.errors import JobCancelledError
 from server.rig import ConsoleRig
 
@@ -38,7 +39,8 @@ class RigSnapshot:
     `commanded_kpa` is the firmware's accepted targets (from STATUS when idle, the last
     target sent during a job); `vented` says the vent valves are open; `latch_reason` is
     the firmware's (none, estop, watchdog, sensor); `sensor_faults` is its bit mask of
-    chambers whose pressure sensor failed its last read.
+    chambers whose pressure sensor failed its last read; `camera_available` says the rig
+    has a camera whose last read did not find it gone.
     """
 
     connected: bool
@@ -52,6 +54,7 @@ class RigSnapshot:
     vented: bool = False
     latch_reason: str = "none"
     sensor_faults: int = 0
+    camera_available: bool = False
 
 
 class SnapshotHolder:
@@ -70,14 +73,15 @@ class SnapshotHolder:
         with self._lock:
             self._snapshot = replace(self._snapshot, **fields)
 
-    def record_status(self, status: Any, backbone_mm: np.ndarray | None) -> None:
+    def record_status(self, status: RigStatus, backbone_mm: np.ndarray | None) -> None:
         """Take over a RigStatus of the session contract (see server/rig.py)."""
         self.update(connected=status.connected, pressures_kpa=_floats(status.pressures_kpa),
                     commanded_kpa=_floats(status.commanded_kpa), stage_mm=status.stage_mm,
                     estop_latched=status.estop_latched, time_s=status.time_s,
                     last_pose=status.last_pose, backbone_mm=backbone_mm,
                     vented=bool(status.vented), latch_reason=str(status.latch_reason),
-                    sensor_faults=int(status.sensor_faults))
+                    sensor_faults=int(status.sensor_faults),
+                    camera_available=bool(status.camera_available))
 
 
 def _floats(values: Any) -> tuple[float, ...]:

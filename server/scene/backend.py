@@ -83,7 +83,8 @@ class SceneState:
     the stage at 0 mm (from the active model or the dataset), or None when unknown.
     ``latch_reason`` says why the e-stop is latched (estop, watchdog, sensor; none when
     not); ``commanded_kpa`` are the targets beside the measured ``pressures_kpa``;
-    ``vented``: the vent valves are open.
+    ``vented``: the vent valves are open; ``camera_available``: False on a rig without a
+    camera (or while its camera is gone), when no pose can be measured.
     """
 
     connected: bool
@@ -97,6 +98,7 @@ class SceneState:
     latch_reason: str = "none"
     commanded_kpa: tuple[float, ...] = ()
     vented: bool = False
+    camera_available: bool = True
 
 
 @runtime_checkable

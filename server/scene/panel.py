@@ -64,10 +64,13 @@ def status_markdown(state: SceneState, target: TargetPose | None) -> str:
         lines.append(f"**E-STOP LATCHED** ({why}): an operator must reset it before the "
                      "next job")
     p = state.pose
-    lines.append(
-        "Pose: -" if p is None
-        else f"Pose: x {p.x_mm:.1f} mm, y {p.y_mm:.1f} mm, theta {p.theta_deg:.1f} deg"
-    )
+    if not state.camera_available:
+        lines.append("Pose: unavailable (no camera): trials and collections need one")
+    else:
+        lines.append(
+            "Pose: -" if p is None
+            else f"Pose: x {p.x_mm:.1f} mm, y {p.y_mm:.1f} mm, theta {p.theta_deg:.1f} deg"
+        )
     kpa = ", ".join(f"{v:.1f}" for v in state.pressures_kpa) or "-"
     commanded = ", ".join(f"{v:.1f}" for v in state.commanded_kpa) or "-"
     vented = " (vented)" if state.vented else ""

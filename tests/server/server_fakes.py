@@ -355,6 +355,17 @@ class FakeToolkit:
                        experiments=experiments or {})
 
 
+def wait_until(condition: Callable[[], Any], what: str, timeout_s: float = WAIT_S) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"never: {what}"
+        time.sleep(0.01)
+
+
+def health(console: Console) -> dict:
+    return console.client.get("/api/v1/health").json()
+
+
 def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
     values: dict[str, Any] = dict(data_dir=tmp_path / "data", scene_enabled=False,
                                   bootstrap="off", stream_interval_s=0.05, trial_steps=4)

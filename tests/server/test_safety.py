@@ -10,23 +10,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from server_fakes import WAIT_S, FakeToolkit, running_console
+from server_fakes import WAIT_S, FakeToolkit, health, running_console, wait_until
 
 from hardware.errors import DeviceError
 from server.scene.panel import status_markdown
 
 API = "/api/v1"
-
-
-def wait_until(condition, what: str) -> None:
-    deadline = time.monotonic() + WAIT_S
-    while not condition():
-        assert time.monotonic() < deadline, f"never: {what}"
-        time.sleep(0.01)
-
-
-def health(console) -> dict:
-    return console.client.get(f"{API}/health").json()
 
 
 def test_each_job_kind_runs_from_a_module_of_its_own(console_app):

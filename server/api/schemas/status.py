@@ -26,6 +26,8 @@ class HealthPublic(BaseModel):
     sensor_faults: int = Field(..., ge=0, description="bit i: chamber i+1's pressure "
                                "sensor failed its last read")
     stage_mm: float
+    camera_available: bool = Field(..., description="the rig has a camera and its last read "
+                                   "found it there; without one no pose is measured")
     last_pose: PosePublic | None
     rig_time_s: float
     active_job_id: int | None
