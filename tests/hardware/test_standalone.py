@@ -6,12 +6,10 @@ sees why the rig is latched."""
 from __future__ import annotations
 
 import os
-import queue
 import signal
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -19,57 +17,31 @@ from pathlib import Path
 
 import pytest
 
+from hardware.firmware.launch import WATCHDOG_FIRED, RigProcess, start_rig
 from hardware.session import RigConfig, open_session
 
 ROOT = Path(__file__).resolve().parents[2]
 WATCHDOG_MS = 300
-FIRED = "watchdog: no valid request"  # the emulator's log line when its watchdog fires
 
 
 @dataclass
 class Emulator:
-    process: subprocess.Popen
-    port: str
+    rig: RigProcess
     port_file: Path
     vent_log: Path
-    log: queue.Queue[tuple[float, str]]
 
-    def wait_for_log(self, text: str, timeout_s: float) -> float:
-        """The monotonic time its stderr said `text` (raises after `timeout_s`)."""
-        deadline = time.monotonic() + timeout_s
-        while (left := deadline - time.monotonic()) > 0:
-            try:
-                at, line = self.log.get(timeout=left)
-            except queue.Empty:
-                break
-            if text in line:
-                return at
-        raise AssertionError(f"the emulator never logged {text!r}")
+    @property
+    def port(self) -> str:
+        return self.rig.port
 
 
-def start_emulator(tmp_path: Path, *command: str) -> Emulator:
+def start_emulator(tmp_path: Path, *command: str, options: tuple[str, ...] = ()) -> Emulator:
     port_file, vent_log = tmp_path / "rig.port", tmp_path / "vents.log"
-    process = subprocess.Popen(
-        [*command, "--watchdog-ms", str(WATCHDOG_MS), "--port-file", str(port_file),
-         "--vent-log", str(vent_log)], cwd=ROOT, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True)
-    log: queue.Queue[tuple[float, str]] = queue.Queue()
-
-    def pump() -> None:
-        for line in process.stderr:
-            log.put((time.monotonic(), line))
-
-    threading.Thread(target=pump, daemon=True).start()
-    port = process.stdout.readline().strip()  # printed once it serves
-    assert port.startswith("/dev/"), port
-    assert port_file.read_text().strip() == port
-    return Emulator(process, port, port_file, vent_log, log)
-
-
-def stop(emulator: Emulator, signum: int = signal.SIGTERM) -> int:
-    if emulator.process.poll() is None:
-        emulator.process.send_signal(signum)
-    return emulator.process.wait(timeout=10)
+    rig = start_rig("--watchdog-ms", str(WATCHDOG_MS), "--port-file", str(port_file),
+                    "--vent-log", str(vent_log), *options, command=command, cwd=ROOT)
+    assert rig.port.startswith("/dev/"), rig.port
+    assert port_file.read_text().strip() == rig.port
+    return Emulator(rig, port_file, vent_log)
 
 
 @pytest.fixture
@@ -78,7 +50,7 @@ def emulator(tmp_path: Path) -> Iterator[Emulator]:
     try:
         yield running
     finally:
-        stop(running, signal.SIGKILL)
+        running.rig.stop(signal.SIGKILL)
 
 
 CLIENT = textwrap.dedent("""
@@ -99,14 +71,14 @@ def test_a_killed_client_is_caught_by_the_watchdog_and_the_next_session_sees_why
     try:
         assert client.stdout.readline().strip() == "pressurised"
         time.sleep(4 * WATCHDOG_MS / 1000)  # alive and silent but for its keepalive
-        assert all(FIRED not in line for _, line in list(emulator.log.queue))
+        assert all(WATCHDOG_FIRED not in line for line in emulator.rig.logged())
         killed = time.monotonic()
         os.kill(client.pid, signal.SIGKILL)
         client.wait(timeout=10)
     finally:
         if client.poll() is None:
             client.kill()
-    fired = emulator.wait_for_log(FIRED, timeout_s=10.0)
+    fired = emulator.rig.wait_for_log(WATCHDOG_FIRED, timeout_s=10.0)
     assert fired - killed < WATCHDOG_MS / 1000 + 0.7  # its time plus beat, log and load
     with open_session(RigConfig(backend="serial", serial_port=emulator.port)) as session:
         status = session.status()
@@ -138,7 +110,7 @@ def test_a_serial_session_without_camera_runs_on_it_and_vents_are_logged(
 
 
 def test_sigterm_stops_it_cleanly(emulator: Emulator) -> None:
-    assert stop(emulator) == 0
+    assert emulator.rig.stop() == 0
     assert not emulator.port_file.exists()
     assert not os.path.exists(emulator.port)
 
@@ -149,16 +121,17 @@ def test_catheter_emulate_is_the_same_program(tmp_path: Path) -> None:
         with open_session(RigConfig(backend="serial", serial_port=running.port)) as session:
             assert session.status().connected
     finally:
-        assert stop(running, signal.SIGINT) == 0
+        assert running.rig.stop(signal.SIGINT) == 0
 
 
 def test_its_camera_is_a_snapshot_url_the_serial_backend_reads(tmp_path: Path) -> None:
     calibration = tmp_path / "camera.json"
     running = start_emulator(tmp_path, sys.executable, "-m", "hardware.firmware", "--seed", "3",
-                             "--camera-port", "0", "--calibration-out", str(calibration))
+                             options=("--camera-port", "0", "--calibration-out",
+                                      str(calibration)))
     try:
-        word, url = running.process.stdout.readline().split()
-        assert word == "camera" and url.startswith("http://127.0.0.1:")
+        url = running.rig.camera_url
+        assert url is not None and url.startswith("http://127.0.0.1:")
         config = RigConfig(backend="serial", serial_port=running.port, camera_source=url,
                            calibration_path=calibration)
         with open_session(config) as session:
@@ -170,7 +143,7 @@ def test_its_camera_is_a_snapshot_url_the_serial_backend_reads(tmp_path: Path) -
             assert bent.y_mm - rest.y_mm > 10.0 and bent.theta_deg - rest.theta_deg > 10.0
             assert session.status().last_pose == bent
     finally:
-        stop(running)
+        running.rig.stop()
 
 
 def test_a_calibration_without_a_camera_is_refused() -> None:
