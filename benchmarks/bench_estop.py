@@ -1,11 +1,18 @@
 """E-stop latency: from the REST request to the VENT line reaching the firmware, under load.
 
-``python -m benchmarks estop [--quick]``. The console runs as a child process on the
-simulated bench, served by uvicorn on loopback; this process sends ``POST /api/v1/estop``
-and notes ``time.monotonic()`` just before; the emulator notes when each VENT line arrives
-(``FirmwareEmulator.vent_arrivals_monotonic``, the same system-wide clock). The latency is
-their difference, p50 / p99 / max. Beside it: request -> ``session.vent()`` called (the
-server's own path; measured by a wrapper around the session in the console process) and
+``python -m benchmarks estop [--quick]``. The console runs as a child process served by
+uvicorn on loopback, twice: on the simulated bench (the emulator in the console's process,
+as ``catheter serve`` runs it), and on the serial backend against the standalone rig
+(``python -m hardware.firmware`` on a pty, its camera as a snapshot URL, ``--vent-log``).
+This process notes ``time.monotonic()`` just before each ``POST /api/v1/estop``; the
+emulator notes when each VENT line arrives (``FirmwareEmulator.vent_arrivals_monotonic``
+in process, the rig's vent log out of it; the same system-wide clock). The latency is their
+difference, p50 / p99 / max.
+
+The stages on the way, from stamps the console child takes (a profile of where the time
+goes): request -> the ASGI app called (uvicorn accepted and parsed it), -> the console
+latched (``Worker.estop``: routing, middleware), -> ``session.vent()`` entered (the vent
+thread got going), -> the VENT line written to the port, -> it arrived at the firmware; and
 request -> response.
 
 Baseline, same run: the e-stop on an idle console. Then under load, all at once:
@@ -19,11 +26,8 @@ Baseline, same run: the e-stop on an idle console. Then under load, all at once:
 
 Goal: p99 <= 50 ms. Everything stops by itself: bounded sample counts, the loads are
 stopped (and killed if they must be) when the samples are in, the children exit with the
-parent (their stdin closes).
-
-Until the hardware branch of issue 10 is merged, the emulator records no VENT arrivals; the
-benchmark then says so and reports the request -> ``session.vent()`` latency only (on
-protocol 1 the vent also waits for the session lock, which a ``wait_s`` holds).
+parent (their stdin closes). ``--quick`` takes fewer samples, 10 MB imports and short
+training runs (a couple of minutes); its figures are a smoke test, not the result.
 """
 
 from __future__ import annotations
@@ -71,66 +75,114 @@ class Plan:
 
 FULL = Plan(idle_samples=30, loaded_samples=200, collect_sizes=(150, 150, 150),
             import_mb=50.0, imports=12, train_epochs=None)
-QUICK = Plan(idle_samples=5, loaded_samples=20, collect_sizes=(150, 150, 150), import_mb=10.0,
+QUICK = Plan(idle_samples=5, loaded_samples=15, collect_sizes=(150, 150), import_mb=10.0,
              imports=2, train_epochs=20)
+RIG_SEED = 0  # the standalone rig's; the console's simulated bench has the default seed 0
 
 
 # --------------------------------------------------------------------------- the console child
+STAGES = ("asgi", "latched", "vent_called", "vent_written")
+"""The console child's stamps of each e-stop, in the order they happen (time.monotonic)."""
+
+
+class Stamps:
+    """time.monotonic() of each stage of each e-stop in the console child (list appends are
+    atomic under the GIL, and cheap: the stamps cost the path nothing measurable)."""
+
+    def __init__(self) -> None:
+        self.times: dict[str, list[float]] = {stage: [] for stage in STAGES}
+
+    def note(self, stage: str) -> None:
+        self.times[stage].append(time.monotonic())
+
+
 class VentTimer:
     """A session that notes when ``vent()`` is entered; everything else passes through."""
 
-    def __init__(self, session: Any) -> None:
+    def __init__(self, session: Any, stamps: Stamps) -> None:
         self._session = session
-        self.called_monotonic: list[float] = []
+        self._stamps = stamps
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._session, name)
 
     def vent(self) -> None:
-        self.called_monotonic.append(time.monotonic())
+        self._stamps.note("vent_called")
         self._session.vent()
 
 
-def serve(port: int, data_dir: Path, log_path: Path) -> int:
-    """The console on the simulated bench; at exit, the vent times go to `log_path`."""
+def stamping_transport(stamps: Stamps) -> Any:
+    """A transport factory: the serial port, noting when a VENT line is written."""
+    from hardware.transport import SerialTransport
+
+    class Stamping(SerialTransport):
+        def write_line(self, line: bytes) -> None:
+            if line.partition(b"*")[0].split(b" ")[1:] == [b"VENT"]:
+                stamps.note("vent_written")
+            super().write_line(line)
+
+    return Stamping
+
+
+class EStopStamp:
+    """ASGI wrapper: notes when ``POST /api/v1/estop`` reaches the app (parsed by uvicorn)."""
+
+    def __init__(self, app: Any, stamps: Stamps) -> None:
+        self.app = app
+        self.stamps = stamps
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] == "http" and scope["method"] == "POST" \
+                and scope["path"] == f"{API}/estop":
+            self.stamps.note("asgi")
+        await self.app(scope, receive, send)
+
+
+def serve(port: int, data_dir: Path, log_path: Path, serial_port: str | None,
+          camera_source: str | None, calibration_path: Path | None) -> int:
+    """The console on the simulated bench, or on the serial backend at `serial_port`; at
+    exit the stamps (and on the simulator the emulator's VENT arrivals) go to `log_path`."""
     import logging
 
     import uvicorn
 
     from hardware.bench import SimulatedBench
-    from server.app import create_app, open_console_rig
+    from hardware.session import open_bench_session, open_session
+    from server.app import create_app
     from server.settings import load_settings
 
+    stamps = Stamps()
     benches: list[SimulatedBench] = []
-    timers: list[VentTimer] = []
-    build = SimulatedBench.build
-
-    def keep_bench(config: Any) -> SimulatedBench:
-        benches.append(build(config))
-        return benches[-1]
+    transport = stamping_transport(stamps)
 
     def open_rig(config: Any) -> VentTimer:
-        SimulatedBench.build = keep_bench
-        try:
-            timers.append(VentTimer(open_console_rig(config)))
-        finally:
-            SimulatedBench.build = build
-        return timers[-1]
+        if config.backend == "serial":
+            return VentTimer(open_session(config, transport_factory=transport), stamps)
+        benches.append(SimulatedBench.build(config))
+        return VentTimer(open_bench_session(benches[-1], config, transport_factory=transport),
+                         stamps)
+
+    def on_ready(console: Any) -> None:
+        estop = console.worker.estop
+
+        def timed() -> Any:
+            stamps.note("latched")
+            return estop()
+
+        console.worker.estop = timed
 
     logging.basicConfig(level=logging.ERROR)  # not a warning line per e-stop
-    settings = load_settings(data_dir=data_dir, port=port, scene_enabled=False,
-                             bootstrap="off")
-    app = create_app(settings, open_rig=open_rig)
+    rig: dict[str, Any] = {"bootstrap": "off"}
+    if serial_port is not None:
+        rig.update(hardware_backend="serial", serial_port=serial_port,
+                   camera_source=camera_source, calibration_path=calibration_path)
+    settings = load_settings(data_dir=data_dir, port=port, scene_enabled=False, **rig)
+    app = create_app(settings, open_rig=open_rig, on_ready=on_ready)
     with contextlib.suppress(KeyboardInterrupt):
-        uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning",
-                    timeout_graceful_shutdown=5)
-    firmware = benches[0].firmware if benches else None
-    arrivals = (list(firmware.vent_arrivals_monotonic)
-                if firmware is not None and hasattr(firmware, "vent_arrivals_monotonic")
-                else None)
-    log_path.write_text(json.dumps({
-        "vent_called_monotonic": timers[0].called_monotonic if timers else [],
-        "vent_arrivals_monotonic": arrivals}))
+        uvicorn.run(EStopStamp(app, stamps), host="127.0.0.1", port=port,
+                    log_level="warning", timeout_graceful_shutdown=5)
+    arrivals = list(benches[0].firmware.vent_arrivals_monotonic) if benches else None
+    log_path.write_text(json.dumps({**stamps.times, "vent_arrived": arrivals}))
     return 0
 
 
@@ -161,15 +213,16 @@ def clients(url: str, n: int, duration_s: float) -> int:
 
 
 # --------------------------------------------------------------------------- the importer child
-def importer(url: str, csv: Path, count: int) -> int:
-    """Import `csv` up to `count` times (as load-0, load-1, ...) or until stdin closes."""
+def importer(url: str, csv: Path, count: int, prefix: str) -> int:
+    """Import `csv` up to `count` times (as <prefix>-0, <prefix>-1, ...) or until stdin
+    closes."""
     stop = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
     done = 0
     with httpx.Client(base_url=url, timeout=WAIT_S) as http:
         while not stop.is_set() and done < count:
             with csv.open("rb") as fh:
-                r = http.post(f"{API}/datasets/import", params={"name": f"load-{done}"},
+                r = http.post(f"{API}/datasets/import", params={"name": f"{prefix}-{done}"},
                               content=iter(lambda: fh.read(1 << 20), b""),
                               headers={"Content-Type": "text/csv"})
             if r.status_code != 201:
@@ -256,7 +309,7 @@ class Loads:
             str(WAIT_S), stdout=subprocess.PIPE)
         self._children["importer"] = child(
             "importer", "--url", self.url, "--csv", str(csv), "--count",
-            str(self.plan.imports), stdout=subprocess.PIPE)
+            str(self.plan.imports), "--prefix", f"load-{self.tmp.name}", stdout=subprocess.PIPE)
         self._supervisor = threading.Thread(target=self._train_loop, daemon=True)
         self._supervisor.start()
         try:
@@ -353,33 +406,45 @@ def p99_ms(values_ms: list[float]) -> float:
     return ordered[min(len(ordered) - 1, int(np.ceil(0.99 * len(ordered))) - 1)]
 
 
+STAGE_WORDS = {
+    "asgi": "the ASGI app called (accepted, parsed)",
+    "latched": "the console latched (Worker.estop)",
+    "vent_called": "session.vent() entered",
+    "vent_written": "the VENT line written",
+    "vent_arrived": "VENT at the firmware",
+}
+
+
 def report(name: str, samples: Samples, log: dict) -> list[float]:
-    called, missing_calls = latencies_ms(samples.sent, log["vent_called_monotonic"])
-    answered = [1e3 * (a - s) for s, a in zip(samples.sent, samples.answered, strict=True)]
+    """Print each stage's latency from the request, and request -> response; returns the
+    request -> VENT-at-the-firmware latencies."""
     print(f"{name}:")
-    arrivals = log["vent_arrivals_monotonic"]
     vent_ms: list[float] = []
-    if arrivals is None:
-        print("  request -> VENT at the firmware: not recorded (the emulator has no "
-              "vent_arrivals_monotonic before the protocol-2 hardware branch)")
-    else:
-        vent_ms, missing = latencies_ms(samples.sent, arrivals)
-        print(f"  request -> VENT at the firmware: {describe(vent_ms)}"
-              + (f"; {missing} e-stops with no VENT seen" if missing else ""))
-    print(f"  request -> session.vent() called: {describe(called)}"
-          + (f"; {missing_calls} never called" if missing_calls else ""))
+    for stage, words in STAGE_WORDS.items():
+        values, missing = latencies_ms(samples.sent, log[stage])
+        print(f"  request -> {words}: {describe(values)}"
+              + (f"; {missing} e-stops without it" if missing else ""))
+        if stage == "vent_arrived":
+            vent_ms = values
+    answered = [1e3 * (a - s) for s, a in zip(samples.sent, samples.answered, strict=True)]
     print(f"  request -> response: {describe(answered)}")
-    return vent_ms or called
+    return vent_ms
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").partition("\n")[0])
     sub = parser.add_subparsers(dest="role")
-    parser.add_argument("--quick", action="store_true", help="fewer samples, shorter training")
+    parser.add_argument("--quick", action="store_true",
+                        help="fewer samples, 10 MB imports, short training (a smoke test)")
+    parser.add_argument("--path", choices=("simulator", "serial", "both"), default="both",
+                        help="which rig to measure on (default both)")
     serve_p = sub.add_parser("serve", help="(internal) the console child")
     serve_p.add_argument("--port", type=int, required=True)
     serve_p.add_argument("--data-dir", type=Path, required=True)
-    serve_p.add_argument("--vent-log", type=Path, required=True)
+    serve_p.add_argument("--stamps", type=Path, required=True)
+    serve_p.add_argument("--serial-port", default=None)
+    serve_p.add_argument("--camera-source", default=None)
+    serve_p.add_argument("--calibration-path", type=Path, default=None)
     clients_p = sub.add_parser("clients", help="(internal) the API clients child")
     clients_p.add_argument("--url", required=True)
     clients_p.add_argument("--n", type=int, required=True)
@@ -388,58 +453,101 @@ def main(argv: list[str] | None = None) -> None:
     importer_p.add_argument("--url", required=True)
     importer_p.add_argument("--csv", type=Path, required=True)
     importer_p.add_argument("--count", type=int, required=True)
+    importer_p.add_argument("--prefix", required=True)
     args = parser.parse_args(argv or [])
     if args.role == "serve":
-        sys.exit(serve(args.port, args.data_dir, args.vent_log))
+        sys.exit(serve(args.port, args.data_dir, args.stamps, args.serial_port,
+                       args.camera_source, args.calibration_path))
     if args.role == "clients":
         sys.exit(clients(args.url, args.n, args.duration_s))
     if args.role == "importer":
-        sys.exit(importer(args.url, args.csv, args.count))
-    measure(QUICK if args.quick else FULL)
+        sys.exit(importer(args.url, args.csv, args.count, args.prefix))
+    paths = ("simulator", "serial") if args.path == "both" else (args.path,)
+    measure(QUICK if args.quick else FULL, paths)
 
 
-def measure(plan: Plan) -> None:
+@contextlib.contextmanager
+def console_child(tmp: Path, name: str, *rig: str) -> Iterator[tuple[httpx.Client, Path]]:
+    """The console child (its rig options `rig`) and a client of it; on the way out it is
+    stopped, and its log of stamps is what the path yields."""
+    port = free_port()
+    log_path = tmp / f"stamps-{name}.json"
+    console = child("serve", "--port", str(port), "--data-dir", str(tmp / "data"),
+                    "--stamps", str(log_path), *rig)
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=WAIT_S) as http:
+            _wait_up(http, console)
+            yield http, log_path
+    finally:
+        console.send_signal(signal.SIGINT)
+        console.wait(120.0)
+
+
+def measure_path(name: str, http: httpx.Client, plan: Plan, tmp: Path, dataset: Path,
+                 rng: random.Random) -> tuple[Samples, Samples, Loads]:
+    """The idle baseline, then the e-stops under load, on one running console."""
+    with httpx.Client(base_url=http.base_url, timeout=WAIT_S) as estop:
+        idle = press_estops(http, estop, plan.idle_samples, rng, with_experiment=False)
+        (tmp / name).mkdir()
+        loads = Loads(str(http.base_url).rstrip("/"), plan, tmp / name, dataset)
+        with loads.running():
+            loaded = press_estops(http, estop, plan.loaded_samples, rng, with_experiment=True)
+    return idle, loaded, loads
+
+
+def measure(plan: Plan, paths: tuple[str, ...]) -> None:
+    from hardware.firmware.launch import start_rig
+
+    results: list[tuple[str, Samples, Samples, Loads, dict]] = []
     with tempfile.TemporaryDirectory(prefix="bench-estop-") as tmp_name:
         tmp = Path(tmp_name)
-        port = free_port()
-        url = f"http://127.0.0.1:{port}"
-        log_path = tmp / "vent-log.json"
-        console = child("serve", "--port", str(port), "--data-dir", str(tmp / "data"),
-                        "--vent-log", str(log_path))
-        try:
-            with httpx.Client(base_url=url, timeout=WAIT_S) as http, \
-                    httpx.Client(base_url=url, timeout=WAIT_S) as estop:
-                _wait_up(http, console)
-                collected = run_job(http, "/datasets/collect",
-                                    {"trial_sizes": list(plan.collect_sizes), "seed": 0})
-                dataset = http.get(f"{API}/datasets/{collected['result']['dataset_id']}")
-                run_job(http, "/models/train", {
-                    "dataset_id": collected["result"]["dataset_id"], "kind": "ssm",
-                    "position_only": True, "activate": True})
-                rng = random.Random(plan.seed)
-                idle = press_estops(http, estop, plan.idle_samples, rng, with_experiment=False)
-                loads = Loads(url, plan, tmp, tmp / "data" / "datasets" / dataset.json()["name"])
-                with loads.running():
-                    loaded = press_estops(http, estop, plan.loaded_samples, rng,
-                                          with_experiment=True)
-                print(f"loads while measuring: {loads.counts['importer'].get('imports')} "
-                      f"imports of {plan.import_mb:.0f} MB, {loads.trainings_done} finished "
-                      f"catheter train runs, {plan.clients} clients that made "
-                      f"{loads.counts['clients'].get('requests')} requests; "
-                      f"{loaded.into_running} of {len(loaded.sent)} e-stops landed in a "
-                      "running experiment")
-        finally:
-            console.send_signal(signal.SIGINT)
-            console.wait(120.0)
-        log = json.loads(log_path.read_text())
-    idle_ms = report("idle console (baseline)", idle, log)
-    loaded_ms = report("under load (experiment job, catheter train, import, 50 clients)",
-                       loaded, log)
-    if idle_ms and loaded_ms:
-        ratio = p99_ms(loaded_ms) / max(p99_ms(idle_ms), 1e-3)
-        verdict = "met" if p99_ms(loaded_ms) <= GOAL_P99_MS else "missed"
-        print(f"p99 under load / idle: {ratio:.1f}x; goal p99 <= {GOAL_P99_MS:.0f} ms: "
-              f"{verdict}")
+        rng = random.Random(plan.seed)
+        with console_child(tmp, "prepare") as (http, _):  # the data both paths use
+            collected = run_job(http, "/datasets/collect",
+                                {"trial_sizes": list(plan.collect_sizes), "seed": 0})
+            dataset_id = collected["result"]["dataset_id"]
+            name = http.get(f"{API}/datasets/{dataset_id}").json()["name"]
+            run_job(http, "/models/train", {"dataset_id": dataset_id, "kind": "ssm",
+                                            "position_only": True, "activate": True})
+        dataset = tmp / "data" / "datasets" / name
+        for path in paths:
+            if path == "simulator":
+                with console_child(tmp, path) as (http, log_path):
+                    idle, loaded, loads = measure_path(path, http, plan, tmp, dataset, rng)
+                log = json.loads(log_path.read_text())
+            else:
+                vent_log, calibration = tmp / "vents.log", tmp / "camera.json"
+                rig = start_rig("--seed", str(RIG_SEED), "--vent-log", str(vent_log),
+                                "--camera-port", "0", "--calibration-out", str(calibration))
+                try:
+                    with console_child(tmp, path, "--serial-port", rig.port,
+                                       "--camera-source", str(rig.camera_url),
+                                       "--calibration-path", str(calibration)) as (
+                            http, log_path):
+                        idle, loaded, loads = measure_path(path, http, plan, tmp, dataset,
+                                                           rng)
+                finally:
+                    rig.stop()
+                log = {**json.loads(log_path.read_text()),
+                       "vent_arrived": [float(t) for t in vent_log.read_text().split()]}
+            results.append((path, idle, loaded, loads, log))
+    for path, idle, loaded, loads, log in results:
+        where = ("the simulated bench, in the console's process" if path == "simulator"
+                 else "the serial backend, the standalone rig on a pty")
+        print(f"== {where}")
+        print(f"loads while measuring: {loads.counts['importer'].get('imports')} imports of "
+              f"{plan.import_mb:.0f} MB, {loads.trainings_done} finished catheter train runs, "
+              f"{plan.clients} clients that made {loads.counts['clients'].get('requests')} "
+              f"requests; {loaded.into_running} of {len(loaded.sent)} e-stops landed in a "
+              "running experiment")
+        idle_ms = report("idle console (baseline)", idle, log)
+        loaded_ms = report("under load (experiment job, catheter train, import, 50 clients)",
+                           loaded, log)
+        if idle_ms and loaded_ms:
+            ratio = p99_ms(loaded_ms) / max(p99_ms(idle_ms), 1e-3)
+            verdict = "met" if p99_ms(loaded_ms) <= GOAL_P99_MS else "missed"
+            print(f"p99 under load / idle: {ratio:.1f}x; goal p99 <= {GOAL_P99_MS:.0f} ms: "
+                  f"{verdict}")
 
 
 def _wait_up(http: httpx.Client, console: subprocess.Popen) -> None:
