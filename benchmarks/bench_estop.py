@@ -11,9 +11,9 @@ difference, p50 / p99 / max.
 
 The stages on the way, from stamps the console child takes (a profile of where the time
 goes): request -> the ASGI app called (uvicorn accepted and parsed it), -> the console
-latched (``Worker.estop``: routing, middleware), -> ``session.vent()`` entered (the vent
-thread got going), -> the VENT line written to the port, -> it arrived at the firmware; and
-request -> response.
+latched (``Worker.estop``: routing, middleware), -> ``session.send_vent()`` entered, -> the
+VENT line written to the port (from the event loop's thread, or the vent thread's when the
+port's write lock was busy), -> it arrived at the firmware; and request -> response.
 
 Baseline, same run: the e-stop on an idle console. Then under load, all at once:
 
@@ -97,7 +97,8 @@ class Stamps:
 
 
 class VentTimer:
-    """A session that notes when ``vent()`` is entered; everything else passes through."""
+    """A session that notes when ``send_vent()`` is entered; everything else passes
+    through."""
 
     def __init__(self, session: Any, stamps: Stamps) -> None:
         self._session = session
@@ -106,9 +107,9 @@ class VentTimer:
     def __getattr__(self, name: str) -> Any:
         return getattr(self._session, name)
 
-    def vent(self) -> None:
+    def send_vent(self) -> Any:
         self._stamps.note("vent_called")
-        self._session.vent()
+        return self._session.send_vent()
 
 
 def stamping_transport(stamps: Stamps) -> Any:
@@ -409,7 +410,7 @@ def p99_ms(values_ms: list[float]) -> float:
 STAGE_WORDS = {
     "asgi": "the ASGI app called (accepted, parsed)",
     "latched": "the console latched (Worker.estop)",
-    "vent_called": "session.vent() entered",
+    "vent_called": "session.send_vent() entered",
     "vent_written": "the VENT line written",
     "vent_arrived": "VENT at the firmware",
 }

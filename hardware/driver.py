@@ -242,10 +242,23 @@ class RigDriver:
         (only the short write lock is taken); returns when the reply arrived. Retried like any
         exchange; a lost port raises DeviceConnectionError at once (no reopening from here).
         """
+        self.send_vent()()
+
+    def send_vent(self) -> Callable[[], None]:
+        """The e-stop in two halves, for a caller that must not block (an event loop): the
+        VENT line is written now from the calling thread, unless another thread is writing a
+        line this very instant (then the first half waits for nothing and the second sends
+        it); the callable returned, run on any thread, waits for the reply (retries, the
+        errors of :meth:`vent`)."""
         self._require_open()
         request = self._link.new_request(Verb.VENT)
-        self._transact(request, self.timeout_s, may_reconnect=False)
-        log.warning("%s: vented, e-stop latched", self.port)
+        sent = self._link.send(request.encode(), request.seq, wait=False)
+
+        def confirm() -> None:
+            self._transact(request, self.timeout_s, may_reconnect=False, sent=sent)
+            log.warning("%s: vented, e-stop latched", self.port)
+
+        return confirm
 
     def reset_estop(self) -> None:
         """Clear the e-stop latch; the chambers stay vented until the next target."""
@@ -331,17 +344,20 @@ class RigDriver:
             return self._transact(request, self.timeout_s if wait_s is None else wait_s,
                                   may_reconnect=True)
 
-    def _transact(self, request: Request, attempt_s: float, *, may_reconnect: bool
-                  ) -> tuple[str, ...]:
-        """Write `request` and wait for its reply, re-sending the same line on a timeout or
-        a garbled line, reopening a lost port once (`may_reconnect`)."""
+    def _transact(self, request: Request, attempt_s: float, *, may_reconnect: bool,
+                  sent: bool = False) -> tuple[str, ...]:
+        """Write `request` (unless `sent` already) and wait for its reply, re-sending the
+        same line on a timeout or a garbled line, reopening a lost port once
+        (`may_reconnect`)."""
         verb, line = request.verb, request.encode()
         failures: list[ConsoleError] = []
         reconnected = False
         try:
             while True:
                 try:
-                    self._link.send(line, request.seq)
+                    if not sent:
+                        self._link.send(line, request.seq)
+                    sent = False  # a retry sends it again
                     reply = self._link.await_reply(request.seq, time.monotonic() + attempt_s)
                 except DeviceConnectionError as e:
                     if not may_reconnect:

@@ -60,15 +60,22 @@ class Link:
             self._seq = next_seq(self._seq)
             return Request(self._seq, verb, tuple(args))
 
-    def send(self, line: bytes, seq: int) -> None:
-        """Write `line` (whole, never interleaved) and wait-list its seq."""
-        with self._cond:
-            self._waiting.pop(seq, None)
-            self._waiting[seq] = None  # a re-sent line becomes the newest write
-            self._arrived.pop(seq, None)  # what came for an earlier attempt is stale now
-        with self.write_lock:
+    def send(self, line: bytes, seq: int, *, wait: bool = True) -> bool:
+        """Write `line` (whole, never interleaved) and wait-list its seq. With `wait` False
+        nothing is waited for: when another line is being written this instant, nothing is
+        sent and False comes back."""
+        if not self.write_lock.acquire(blocking=wait):
+            return False
+        try:
+            with self._cond:
+                self._waiting.pop(seq, None)
+                self._waiting[seq] = None  # a re-sent line becomes the newest write
+                self._arrived.pop(seq, None)  # what came for an earlier attempt is stale now
             self.transport.write_line(line)
             self.last_write_monotonic = time.monotonic()
+        finally:
+            self.write_lock.release()
+        return True
 
     def forget(self, seq: int) -> None:
         """The exchange of `seq` is over: a reply that still comes for it is stale."""

@@ -285,8 +285,19 @@ class RigSession:
         Takes no lock a job could hold: the VENT line goes to the transport now; returns when
         its reply arrived, raises after the driver's timeout and retries.
         """
-        self._driver.vent()
-        log.warning("rig vented (e-stop latched in the firmware)")
+        self.send_vent()()
+
+    def send_vent(self) -> Callable[[], None]:
+        """:meth:`vent` in two halves: the VENT line leaves now, from the calling thread,
+        blocking on nothing (for an event loop); the callable returned waits for the reply
+        on any thread and raises as :meth:`vent` does."""
+        confirm = self._driver.send_vent()
+
+        def confirmed() -> None:
+            confirm()
+            log.warning("rig vented (e-stop latched in the firmware)")
+
+        return confirmed
 
     def reset_estop(self) -> None:
         with self._lock:

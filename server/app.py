@@ -10,6 +10,7 @@ the scene and the REST API share one validation path and one queue.
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import ExitStack, asynccontextmanager
 from typing import Any
@@ -316,9 +317,12 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         # More threads add no throughput (they share the GIL) but each one delays the
-        # event loop, which answers the e-stop and the health check.
+        # event loop, which answers the e-stop and the health check; a shorter switch
+        # interval bounds each wait of the loop's for the GIL.
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         with ExitStack() as stack:
+            stack.callback(sys.setswitchinterval, sys.getswitchinterval())
+            sys.setswitchinterval(settings.gil_switch_interval_s)
             app.state.console = build_console(settings, stack, open_rig, toolkit,
                                               bootstrap_progress)
             if on_ready is not None:

@@ -5,11 +5,12 @@
 which builds the same ``RigStatus`` and ``FaultEvent``. The server calls nothing else on a
 session: the worker (server/jobs/worker.py) calls ``claim``, ``status``, ``zero_targets``,
 ``reconnect``, ``take_fault_events``, ``reset_estop`` and ``backbone_mm``; the e-stop's vent
-thread calls ``vent``; jobs command the rig through server.guard.GuardedRig.
+thread calls ``send_vent``; jobs command the rig through server.guard.GuardedRig.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from contextlib import AbstractContextManager
 from typing import Any, Protocol
 
@@ -32,8 +33,9 @@ class ConsoleRig(Protocol):
     @property
     def has_camera(self) -> bool: ...
     def claim(self, owner: str) -> AbstractContextManager[Any]: ...
-    def vent(self) -> None:
-        """Immediate, from any thread: VENT goes to the transport at once."""
+    def send_vent(self) -> Callable[[], None]:
+        """Immediate, from any thread, blocking on nothing: VENT goes to the transport now;
+        the callable returned waits for the reply."""
     def reset_estop(self) -> None: ...
     def zero_targets(self) -> None:
         """PSET 0 for every chamber unless latched; the normal end of every job."""

@@ -76,6 +76,10 @@ class Settings(BaseSettings):
                              "(store-reading) routes; few, because each competes for the "
                              "GIL with the event loop that answers the e-stop")
     stream_interval_s: float = Field(0.5, gt=0.0, le=10.0, description="SSE state period")
+    gil_switch_interval_s: float = Field(
+        0.001, gt=0.0, le=0.1, description="while the console serves, a thread waiting for "
+        "the GIL gets it after this long (Python's default 0.005): the e-stop's few steps "
+        "on the event loop wait less behind busy threads")
 
     @field_validator("camera_source", mode="before")
     @classmethod

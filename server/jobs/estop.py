@@ -2,9 +2,10 @@
 
 :class:`EStopLatch` is set in microseconds, from any thread, and only an operator's reset
 clears it (a latch the firmware reports, e.g. its watchdog's, is taken over with its reason
-and never cleared by the console on its own). :class:`Venter` calls ``session.vent()`` on a
-thread started for that one call: not the worker (busy with the job), not a shared thread
-pool (that 50 clients can exhaust), and never behind the database.
+and never cleared by the console on its own). :class:`Venter` writes the VENT line from the
+caller's thread (``session.send_vent()``) and waits for its reply on a thread started for
+that one call: not the worker (busy with the job), not a shared thread pool (that 50 clients
+can exhaust), and never behind the database.
 """
 
 from __future__ import annotations
@@ -66,28 +67,41 @@ class EStopLatch:
 
 
 class Venter:
-    """Runs `vent` on a fresh daemon thread per request; the future ends with its outcome.
+    """Sends the VENT line at once from the calling thread (``session.send_vent()``: it
+    blocks on nothing), then waits for its reply on a fresh daemon thread per request; the
+    future ends with the outcome.
 
-    A thread per press (not one shared thread) so that a second press never waits behind a
-    first vent that is still waiting for its reply: the session's ``vent()`` writes VENT at
-    once from whichever thread calls it.
+    Written from the caller (the event loop, for the REST e-stop) because handing it to a
+    thread first costs a round of the GIL, tens of ms on a loaded machine. A thread per
+    press (not one shared thread) so that a second press never waits behind a first vent
+    that is still waiting for its reply.
     """
 
-    def __init__(self, vent: Callable[[], None]) -> None:
-        self._vent = vent
+    def __init__(self, send_vent: Callable[[], Callable[[], None]]) -> None:
+        self._send_vent = send_vent
 
     def request(self) -> Future[None]:
         done: Future[None] = Future()
-        threading.Thread(target=self._run, args=(done,), name="estop-vent",
+        done.set_running_or_notify_cancel()
+        try:
+            confirm = self._send_vent()
+        except BaseException as e:  # e.g. the port is gone: nothing was sent
+            self._failed(done, e)
+            return done
+        threading.Thread(target=self._run, args=(done, confirm), name="estop-vent",
                          daemon=True).start()
         return done
 
-    def _run(self, done: Future[None]) -> None:
-        done.set_running_or_notify_cancel()
+    def _run(self, done: Future[None], confirm: Callable[[], None]) -> None:
         try:
-            self._vent()
-        except BaseException as e:  # handed to whoever waits; logged here in case nobody does
-            log.error("VENT failed: %s: %s", type(e).__name__, e)
-            done.set_exception(e)
+            confirm()
+        except BaseException as e:
+            self._failed(done, e)
         else:
             done.set_result(None)
+
+    @staticmethod
+    def _failed(done: Future[None], error: BaseException) -> None:
+        """Handed to whoever waits; logged here in case nobody does."""
+        log.error("VENT failed: %s: %s", type(error).__name__, error)
+        done.set_exception(error)

@@ -9,8 +9,9 @@ Every way out of a job (succeeded, failed, cancelled, crashed) ends with zero ta
 (``session.zero_targets()``, outside the guard, unless latched: then the chambers are vented
 already). VENT is only for the e-stop and the firmware's watchdog.
 
-The e-stop is the one exception to the queue: :meth:`Worker.estop` latches, sends the vent
-from a thread of its own and sets the running job's cancel flag, all in memory and at once;
+The e-stop is the one exception to the queue: :meth:`Worker.estop` latches, writes the VENT
+line from the calling thread (its reply is awaited on a thread of its own) and sets the
+running job's cancel flag, all in memory and at once;
 the queued jobs' rows are marked cancelled afterwards on another thread. ``_lock`` guards
 only in-memory state and is never held across I/O, so the e-stop, the health check and the
 stream never wait for the database or the rig.
@@ -90,7 +91,7 @@ class Worker:
         self.idle_refresh_s = idle_refresh_s
         self.snapshot = SnapshotHolder(session.n_inputs)
         self.latch = EStopLatch()
-        self._venter = Venter(session.vent)
+        self._venter = Venter(session.send_vent)
         self._queue: queue.Queue[int | None] = queue.Queue()
         self._lock = threading.Lock()  # in-memory state only: never held across I/O
         self._submit_lock = threading.Lock()  # one capacity check + insert at a time
@@ -193,8 +194,9 @@ class Worker:
     def estop(self) -> EStop:
         """Latch, vent and cancel now, touching nothing that long work holds.
 
-        The latch is set first (the guard then refuses every further command), the vent
-        leaves from its own thread, the running job's cancel flag is set and the queue is
+        The latch is set first (the guard then refuses every further command), the VENT
+        line is written from this thread (its reply awaited on another), the running job's
+        cancel flag is set and the queue is
         emptied in memory; the queued jobs' rows are marked cancelled on another thread.
         """
         self.latch.trip(ESTOP_REASON)

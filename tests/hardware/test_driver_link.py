@@ -82,6 +82,29 @@ def test_a_vent_goes_out_and_returns_while_another_thread_is_inside_a_long_tick(
     assert driver.status().time_s == 2.0  # the TICK thread got its own replies
 
 
+def test_send_vent_writes_before_it_returns_and_blocks_on_nothing() -> None:
+    for firmware, driver in serve(Recording(FakePlant())):
+        driver.set_pressures_kpa([30.0, 30.0])
+        confirm = driver.send_vent()  # what an event loop calls: the line is out now
+        deadline = time.monotonic() + 2.0
+        while not firmware.vent_arrivals_monotonic and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert firmware.vent_arrivals_monotonic  # arrived before anyone waited for a reply
+        confirm()
+        assert firmware.latch_reason is LatchReason.ESTOP
+        driver.reset_estop()
+        # another thread is writing a line this very instant: nothing waits, the
+        # confirmation sends it
+        with driver._link.write_lock:
+            started = time.monotonic()
+            confirm = driver.send_vent()
+            assert time.monotonic() - started < 0.1
+        assert len(firmware.vent_arrivals_monotonic) == 1
+        confirm()
+        assert len(firmware.vent_arrivals_monotonic) == 2
+        assert firmware.latch_reason is LatchReason.ESTOP
+
+
 def test_the_keepalive_keeps_an_energised_rig_from_its_watchdog() -> None:
     for firmware, driver in serve(Recording(FakePlant(), watchdog_ms=200)):
         driver.set_pressures_kpa([20.0, 20.0])

@@ -73,6 +73,7 @@ class FakeSession:
         self.sensor_faults = 0
         self.vents = 0
         self.vent_arrivals_monotonic: list[float] = []
+        self.vent_threads: list[str] = []  # where each VENT line was written
         self.commands: list[tuple[str, Any]] = []
         self.last_pose: Pose | None = None
         self.closed = False
@@ -170,12 +171,15 @@ class FakeSession:
     def home_stage(self) -> None:
         self.move_stage_mm(0.0)
 
-    def vent(self) -> None:
-        """Immediate by contract: it does not take the session's lock."""
+    def send_vent(self) -> Callable[[], None]:
+        """Immediate by contract: it does not take the session's lock; the firmware latches
+        as the line arrives, and the reply (the callable) is there at once."""
         self.vent_arrivals_monotonic.append(time.monotonic())
+        self.vent_threads.append(threading.current_thread().name)
         self.vents += 1
         self.latched, self.latch_reason, self.vented = True, "estop", True
         self.pressures_kpa = np.zeros(2)
+        return lambda: None
 
     def reset_estop(self) -> None:
         self._link()

@@ -75,6 +75,14 @@ def test_the_estop_and_health_answer_while_every_pool_thread_and_the_store_are_s
     assert held.wait_job(queued)["state"] == "cancelled"
 
 
+def test_the_rest_estop_writes_the_vent_on_the_event_loop_thread_itself(console_app):
+    """No thread handoff before the line leaves (under load, one costs a round of the GIL):
+    the VENT is written by the thread that runs the request, the event loop's."""
+    loop_thread = console_app.client.portal.call(lambda: threading.current_thread().name)
+    assert console_app.client.post(f"{API}/estop").json()["latched"] is True
+    assert console_app.session.vent_threads == [loop_thread]
+
+
 def test_the_api_thread_pool_is_capped_to_api_threads(tmp_path):
     import anyio.to_thread
 
@@ -83,11 +91,20 @@ def test_the_api_thread_pool_is_capped_to_api_threads(tmp_path):
         assert limiter.total_tokens == 3
 
 
+def test_the_gil_switch_interval_is_short_while_serving_and_restored_after(tmp_path):
+    import sys
+
+    before = sys.getswitchinterval()
+    with running_console(tmp_path, gil_switch_interval_s=0.002) as console:
+        assert console.client.portal.call(sys.getswitchinterval) == 0.002
+    assert sys.getswitchinterval() == before
+
+
 def test_a_vent_that_fails_is_a_503_and_the_console_stays_latched(console_app):
     def broken_vent():
         raise DeviceError("fake: no reply to VENT after 3 tries")
 
-    console_app.state.worker._venter._vent = broken_vent
+    console_app.state.worker._venter._send_vent = lambda: broken_vent
     r = console_app.client.post(f"{API}/estop")
     assert r.status_code == 503 and "vent failed" in r.json()["detail"]
     assert "no reply to VENT" in r.json()["detail"]

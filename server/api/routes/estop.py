@@ -2,10 +2,11 @@
 
 Triggering it needs no token (anyone must be able to stop the rig); resetting it does.
 ``POST /estop`` runs on the event loop itself and waits for nothing that long work holds:
-no thread pool, no database, no session lock, no queue. The worker latches and sets the
-running job's cancel flag in memory, and the vent leaves from a thread of its own; the
-handler then awaits that thread's outcome (a vent that failed is a 503 naming why, and
-the console stays latched).
+no thread pool, no database, no session lock, no queue. The worker latches, writes the VENT
+line from the event loop's own thread (nothing blocks: a write lock busy this instant hands
+it to the vent thread) and sets the running job's cancel flag in memory; the handler then
+awaits the vent thread's confirmation (a vent that failed is a 503 naming why, and the
+console stays latched).
 """
 
 from __future__ import annotations
