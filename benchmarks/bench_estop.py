@@ -396,10 +396,10 @@ def latencies_ms(sent: list[float], events: list[float]) -> tuple[list[float], i
 def describe(values_ms: list[float]) -> str:
     if not values_ms:
         return "no samples"
-    ordered = sorted(values_ms)
-    p99 = ordered[min(len(ordered) - 1, int(np.ceil(0.99 * len(ordered))) - 1)]
-    return (f"p50 {statistics.median(ordered):.1f} ms, p99 {p99:.1f} ms, max {ordered[-1]:.1f} ms "
-            f"(n={len(ordered)})")
+    over = sum(v > GOAL_P99_MS for v in values_ms)
+    return (f"p50 {statistics.median(values_ms):.1f} ms, p99 {p99_ms(values_ms):.1f} ms, "
+            f"max {max(values_ms):.1f} ms (n={len(values_ms)}, {over} over "
+            f"{GOAL_P99_MS:.0f} ms)")
 
 
 def p99_ms(values_ms: list[float]) -> float:

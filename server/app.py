@@ -9,6 +9,7 @@ the scene and the REST API share one validation path and one queue.
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 from collections.abc import AsyncIterator, Callable
@@ -325,6 +326,11 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
             sys.setswitchinterval(settings.gil_switch_interval_s)
             app.state.console = build_console(settings, stack, open_rig, toolkit,
                                               bootstrap_progress)
+            # What start-up built lives as long as the console: out of the collector's
+            # sight, a full collection (which stops every thread, the e-stop's too) scans
+            # only what came after, milliseconds instead of a tenth of a second.
+            gc.freeze()
+            stack.callback(gc.unfreeze)
             if on_ready is not None:
                 on_ready(app.state.console)
             yield
