@@ -125,18 +125,45 @@ def stamping_transport(stamps: Stamps) -> Any:
     return Stamping
 
 
+LAG_PERIOD_S = 0.002
+LAG_NOTED_S = 0.010
+
+
 class EStopStamp:
-    """ASGI wrapper: notes when ``POST /api/v1/estop`` reaches the app (parsed by uvicorn)."""
+    """ASGI wrapper: notes when ``POST /api/v1/estop`` reaches the app (parsed by uvicorn),
+    and, from the lifespan on, every event-loop stall over LAG_NOTED_S (a task that sleeps
+    LAG_PERIOD_S and notes how late it woke: (woke, late) pairs)."""
 
     def __init__(self, app: Any, stamps: Stamps) -> None:
         self.app = app
         self.stamps = stamps
+        self.stalls: list[tuple[float, float]] = []
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] == "lifespan":
+            import asyncio
+
+            watch = asyncio.get_running_loop().create_task(self._watch_loop())
+            try:
+                await self.app(scope, receive, send)
+            finally:
+                watch.cancel()
+            return
         if scope["type"] == "http" and scope["method"] == "POST" \
                 and scope["path"] == f"{API}/estop":
             self.stamps.note("asgi")
         await self.app(scope, receive, send)
+
+    async def _watch_loop(self) -> None:
+        import asyncio
+
+        while True:
+            before = time.monotonic()
+            await asyncio.sleep(LAG_PERIOD_S)
+            woke = time.monotonic()
+            late = woke - before - LAG_PERIOD_S
+            if late > LAG_NOTED_S:
+                self.stalls.append((woke, late))
 
 
 def serve(port: int, data_dir: Path, log_path: Path, serial_port: str | None,
@@ -179,11 +206,13 @@ def serve(port: int, data_dir: Path, log_path: Path, serial_port: str | None,
                    camera_source=camera_source, calibration_path=calibration_path)
     settings = load_settings(data_dir=data_dir, port=port, scene_enabled=False, **rig)
     app = create_app(settings, open_rig=open_rig, on_ready=on_ready)
+    stamped = EStopStamp(app, stamps)
     with contextlib.suppress(KeyboardInterrupt):
-        uvicorn.run(EStopStamp(app, stamps), host="127.0.0.1", port=port,
-                    log_level="warning", timeout_graceful_shutdown=5)
+        uvicorn.run(stamped, host="127.0.0.1", port=port, log_level="warning",
+                    timeout_graceful_shutdown=5)
     arrivals = list(benches[0].firmware.vent_arrivals_monotonic) if benches else None
-    log_path.write_text(json.dumps({**stamps.times, "vent_arrived": arrivals}))
+    log_path.write_text(json.dumps({**stamps.times, "vent_arrived": arrivals,
+                                    "loop_stalls": stamped.stalls}))
     return 0
 
 
@@ -429,6 +458,12 @@ def report(name: str, samples: Samples, log: dict) -> list[float]:
             vent_ms = values
     answered = [1e3 * (a - s) for s, a in zip(samples.sent, samples.answered, strict=True)]
     print(f"  request -> response: {describe(answered)}")
+    first, last = samples.sent[0], samples.answered[-1]
+    stalls = [late for woke, late in log["loop_stalls"] if first <= woke <= last + 1.0]
+    if stalls:
+        print(f"  event-loop stalls over {1e3 * LAG_NOTED_S:.0f} ms meanwhile: {len(stalls)}, "
+              f"longest {1e3 * max(stalls):.0f} ms, {sum(stalls):.1f} s in all over "
+              f"{last - first:.0f} s")
     return vent_ms
 
 

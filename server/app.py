@@ -29,6 +29,7 @@ from hardware.errors import CameraUnavailableError, ConfigError
 from hardware.pose import Pose
 from hardware.session import RigConfig, open_session
 from hardware.version import software_version
+from server.admission import AdmissionMiddleware
 from server.api.schemas import (
     DatasetCollect,
     ExperimentCreate,
@@ -347,9 +348,12 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["GET", "POST", "DELETE"],
                            allow_headers=["Authorization", "Content-Type"])
+    estop_paths = frozenset({f"{API_PREFIX}/estop"})
+    app.add_middleware(AdmissionMiddleware, limit=settings.api_concurrency,
+                       exempt=estop_paths | {f"{API_PREFIX}/health"})
     # Outermost: a foreign Host or a change from a foreign page never reaches the app.
     app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),
-                       open_paths=frozenset({f"{API_PREFIX}/estop"}))
+                       open_paths=estop_paths)
     if settings.static_dir.is_dir():
         app.mount(DASHBOARD_PATH, StaticFiles(directory=settings.static_dir, html=True),
                   name="dashboard")

@@ -15,6 +15,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -26,6 +27,7 @@ from hardware.errors import DatasetError
 
 CHILD = (sys.executable, "-m", "server.dataset_import")
 SPOOL_CHUNK_BYTES = 1 << 20
+IMPORT_NICENESS = 10
 
 
 async def import_csv_stream(chunks: AsyncIterator[bytes], out: Path, *, name: str,
@@ -87,7 +89,11 @@ def _columns(text: str) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The child: stdin -> a spooled CSV -> the dataset folder --out; one JSON line out."""
+    """The child: stdin -> a spooled CSV -> the dataset folder --out; one JSON line out.
+
+    It runs at a lower CPU priority (nice +10): on a machine with few cores a long parse
+    should give way to the console, whose event loop answers the e-stop."""
+    os.nice(IMPORT_NICENESS)
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--name", required=True)

@@ -75,6 +75,9 @@ class Settings(BaseSettings):
     api_threads: int = Field(8, ge=1, le=200, description="threads that serve the plain "
                              "(store-reading) routes; few, because each competes for the "
                              "GIL with the event loop that answers the e-stop")
+    api_concurrency: int = Field(8, ge=1, le=1000, description="requests worked on at once "
+                                 "(the rest wait their turn; the e-stop never does): a short "
+                                 "turn of the event loop for the e-stop's request")
     stream_interval_s: float = Field(0.5, gt=0.0, le=10.0, description="SSE state period")
     gil_switch_interval_s: float = Field(
         0.001, gt=0.0, le=0.1, description="while the console serves, a thread waiting for "

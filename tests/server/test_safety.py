@@ -307,3 +307,35 @@ def test_an_oversized_import_is_refused_and_leaves_nothing_behind(ready, monkeyp
     assert r.status_code == 422 and "larger than 1000 bytes" in r.json()["detail"]
     leftovers = [p.name for p in console.state.registry.datasets_dir.iterdir()]
     assert "huge" not in leftovers and not any(n.startswith(".import") for n in leftovers)
+
+
+def test_ordinary_requests_wait_their_turn_but_never_the_estop_or_health(tmp_path):
+    """With one slot taken by a stuck request, the next ordinary one waits; the e-stop and
+    the health check go straight through (the admission keeps the loop's turns short)."""
+    with running_console(tmp_path, api_concurrency=1) as console:
+        release, entered = threading.Event(), threading.Event()
+
+        def stuck_list_datasets():
+            entered.set()
+            release.wait(WAIT_S)
+            return []
+
+        console.state.registry.list_datasets = stuck_list_datasets
+        first = threading.Thread(target=console.client.get, args=(f"{API}/datasets",),
+                                 daemon=True)
+        first.start()
+        assert entered.wait(WAIT_S)
+        answered: list[int] = []
+        second = threading.Thread(
+            target=lambda: answered.append(console.client.get(f"{API}/jobs").status_code),
+            daemon=True)
+        second.start()
+        time.sleep(0.3)  # answered in milliseconds, were it let in
+        try:
+            assert health(console)["connected"] is True
+            assert console.client.post(f"{API}/estop").json()["latched"] is True
+            assert answered == []  # still waiting for the slot
+        finally:
+            release.set()
+        second.join(WAIT_S)
+        assert answered == [200]
