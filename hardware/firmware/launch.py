@@ -10,6 +10,7 @@ did, such as its watchdog firing.
 
 from __future__ import annotations
 
+import os
 import queue
 import signal
 import subprocess
@@ -47,6 +48,18 @@ class RigProcess:
                 return at
         raise DeviceConnectionError(f"the standalone rig never logged {text!r} in "
                                     f"{timeout_s} s")
+
+    def kill_and_time_watchdog(self, client: subprocess.Popen, timeout_s: float = 10.0
+                               ) -> float:
+        """SIGKILL `client` (a process holding this rig's link while it is energised) and
+        wait for the watchdog: the seconds from the kill to its firing. DeviceConnectionError
+        when it had fired before the kill (the link was not kept alive)."""
+        if any(WATCHDOG_FIRED in line for line in self.logged()):
+            raise DeviceConnectionError("the watchdog fired before the client was killed")
+        killed = time.monotonic()
+        os.kill(client.pid, signal.SIGKILL)
+        client.wait(timeout=10.0)
+        return self.wait_for_log(WATCHDOG_FIRED, timeout_s) - killed
 
     def logged(self) -> list[str]:
         """The stderr lines not yet consumed by wait_for_log."""

@@ -39,10 +39,21 @@ class Rig:
     transport: FaultyTransport
     camera: FaultyCamera
 
+    def clear_faults(self) -> None:
+        """Every injected fault undone: port and camera back, sensors answering, no pump
+        fault pending."""
+        self.transport.replug()
+        self.camera.replug()
+        for chamber in (1, 2):
+            self.firmware.restore_sensor(chamber)
+        self.firmware.inject_pump_fault(0)
 
-@pytest.fixture(scope="module")
-def module_rig() -> Iterator[Rig]:
-    bench = SimulatedBench.build(CONFIG)
+
+def open_faulty_bench(config: RigConfig) -> Rig:
+    """A session on a fresh simulated bench, its port wrapped in a FaultyTransport and its
+    camera in a FaultyCamera (open_session's hooks); tests/server/test_rig_faults.py opens
+    the console's rig with it."""
+    bench = SimulatedBench.build(config)
     made: dict = {}
 
     def transport(port: str) -> FaultyTransport:
@@ -53,10 +64,16 @@ def module_rig() -> Iterator[Rig]:
         made["camera"] = FaultyCamera(inner)
         return made["camera"]
 
-    session = open_bench_session(bench, CONFIG, transport_factory=transport,
+    session = open_bench_session(bench, config, transport_factory=transport,
                                  camera_wrapper=camera)
-    yield Rig(session, bench.firmware, made["transport"], made["camera"])
-    session.close()
+    return Rig(session, bench.firmware, made["transport"], made["camera"])
+
+
+@pytest.fixture(scope="module")
+def module_rig() -> Iterator[Rig]:
+    rig = open_faulty_bench(CONFIG)
+    yield rig
+    rig.session.close()
 
 
 @pytest.fixture
@@ -64,11 +81,7 @@ def rig(module_rig: Rig) -> Iterator[Rig]:
     """The module's rig, put back in order before each test: every fault cleared, connected,
     not latched, at zero; after it, the firmware never accepted a target beyond the limits."""
     r = module_rig
-    r.transport.replug()
-    r.camera.replug()
-    for chamber in (1, 2):
-        r.firmware.restore_sensor(chamber)
-    r.firmware.inject_pump_fault(0)
+    r.clear_faults()
     if not r.session.status().connected:
         r.session.reconnect()
     with r.session.claim("test setup"):
@@ -105,17 +118,21 @@ def kinds(session: RigSession) -> list[str]:
 
 
 # ----------------------------------------------------------------- recovered
-@pytest.mark.parametrize(
-    ("inject", "kind"),
-    [
-        (lambda r: r.transport.inject_garbage(), "garbled"),
-        (lambda r: r.transport.drop_replies(1), "timeout"),
-        (lambda r: r.transport.delay_replies(1, by_s=0.7), "timeout"),  # after the 0.5 s
-        (lambda r: r.transport.unplug(failed_opens=0), "reconnect"),  # a USB glitch
-        (lambda r: r.camera.time_out(1), "camera"),
-    ],
-    ids=["garbage", "dropped-reply", "late-reply", "port-glitch", "frame-timeout"],
-)
+RECOVERED_FAULTS = [
+    pytest.param(lambda r: r.transport.inject_garbage(), "garbled", id="garbage"),
+    pytest.param(lambda r: r.transport.drop_replies(1), "timeout", id="dropped-reply"),
+    pytest.param(lambda r: r.transport.delay_replies(1, by_s=0.7), "timeout",  # after 0.5 s
+                 id="late-reply"),
+    pytest.param(lambda r: r.transport.unplug(failed_opens=0), "reconnect",  # a USB glitch
+                 id="port-glitch"),
+    pytest.param(lambda r: r.camera.time_out(1), "camera", id="frame-timeout"),
+]
+"""Faults the driver's and session's retries recover, injected on anything with the
+`transport` (FaultyTransport) and `camera` (FaultyCamera) of a rig, with the fault kind
+each one is reported as (tests/server/test_rig_faults.py injects them into the console)."""
+
+
+@pytest.mark.parametrize(("inject", "kind"), RECOVERED_FAULTS)
 def test_a_recovered_fault_lets_the_trial_go_on_and_is_counted(
         rig: Rig, inject: Callable[[Rig], None], kind: str) -> None:
     samples: list = []

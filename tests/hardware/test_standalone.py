@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from hardware.firmware.launch import WATCHDOG_FIRED, RigProcess, start_rig
+from hardware.firmware.launch import RigProcess, start_rig
 from hardware.session import RigConfig, open_session
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -71,15 +71,11 @@ def test_a_killed_client_is_caught_by_the_watchdog_and_the_next_session_sees_why
     try:
         assert client.stdout.readline().strip() == "pressurised"
         time.sleep(4 * WATCHDOG_MS / 1000)  # alive and silent but for its keepalive
-        assert all(WATCHDOG_FIRED not in line for line in emulator.rig.logged())
-        killed = time.monotonic()
-        os.kill(client.pid, signal.SIGKILL)
-        client.wait(timeout=10)
+        fired_s = emulator.rig.kill_and_time_watchdog(client)
     finally:
         if client.poll() is None:
             client.kill()
-    fired = emulator.rig.wait_for_log(WATCHDOG_FIRED, timeout_s=10.0)
-    assert fired - killed < WATCHDOG_MS / 1000 + 0.7  # its time plus beat, log and load
+    assert fired_s < WATCHDOG_MS / 1000 + 0.7  # its time plus beat, log and load
     with open_session(RigConfig(backend="serial", serial_port=emulator.port)) as session:
         status = session.status()
         assert status.estop_latched and status.latch_reason == "watchdog" and status.vented

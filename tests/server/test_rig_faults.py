@@ -23,14 +23,12 @@ import pytest
 from fastapi.testclient import TestClient
 from server_fakes import LOCAL_URL, Console, health, make_settings, wait_until
 
-from hardware.bench import SimulatedBench
 from hardware.camera.faults import FaultyCamera
-from hardware.firmware import FirmwareEmulator
 from hardware.protocol import LatchReason
-from hardware.session import RigConfig, RigSession, open_bench_session
-from hardware.transport import FaultyTransport, SerialTransport
+from hardware.session import RigConfig, RigSession
 from server.app import create_app
 from server.jobs import Toolkit
+from tests.hardware.test_faults import RECOVERED_FAULTS, Rig, open_faulty_bench
 
 API = "/api/v1"
 INJECT_AFTER = 1  # samples stored first: the initial image and the first move
@@ -63,12 +61,10 @@ class Injector:
 
 
 @dataclass
-class FaultRig:
+class FaultRig(Rig):
+    """The faulty bench (tests/hardware/test_faults.py) under a running console."""
+
     console: Console
-    session: RigSession
-    firmware: FirmwareEmulator
-    transport: FaultyTransport
-    camera: FaultyCamera
     injector: Injector
     target: dict[str, float]
 
@@ -90,38 +86,27 @@ class FaultRig:
 
 @pytest.fixture(scope="module")
 def module_rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FaultRig]:
-    made: dict[str, Any] = {}
+    rigs: list[Rig] = []
     injector = Injector()
 
     def open_rig(config: RigConfig) -> RigSession:
-        bench = SimulatedBench.build(config)
-        made["firmware"] = bench.firmware
-
-        def transport(port: str) -> FaultyTransport:
-            made["transport"] = FaultyTransport(SerialTransport(port))
-            return made["transport"]
-
-        def camera(inner: Any) -> FaultyCamera:
-            made["camera"] = FaultyCamera(inner)
-            return made["camera"]
-
-        made["session"] = open_bench_session(bench, config, transport_factory=transport,
-                                             camera_wrapper=camera)
-        return made["session"]
+        rigs.append(open_faulty_bench(config))
+        return rigs[-1].session
 
     real = Toolkit()
     toolkit = replace(real, run_trial=injector.wrap(real.run_trial))
     settings = make_settings(tmp_path_factory.mktemp("faults"), rig_seed=2, trial_steps=STEPS)
     app = create_app(settings, open_rig=open_rig, toolkit=toolkit)
     with TestClient(app, base_url=LOCAL_URL) as client:
-        console = Console(client, made["session"], None, {})  # type: ignore[arg-type]
+        (bench,) = rigs
+        console = Console(client, bench.session, None, {})  # type: ignore[arg-type]
         dataset_id = console.collect(sizes=(60, 60))
         console.train(dataset_id)
         # a pose the bench really reached: the sample nearest the middle of the data
         xy = console.state.registry.load_dataset(dataset_id).states[:, :2]
         x_mm, y_mm = xy[np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1))]
-        yield FaultRig(console, made["session"], made["firmware"], made["transport"],
-                       made["camera"], injector, {"x_mm": float(x_mm), "y_mm": float(y_mm)})
+        yield FaultRig(bench.session, bench.firmware, bench.transport, bench.camera, console,
+                       injector, {"x_mm": float(x_mm), "y_mm": float(y_mm)})
 
 
 @pytest.fixture
@@ -129,11 +114,7 @@ def rig(module_rig: FaultRig) -> Iterator[FaultRig]:
     """The module's console, put back in order: faults cleared, connected, not latched;
     afterwards, the firmware never accepted a target beyond the limits."""
     r = module_rig
-    r.transport.replug()
-    r.camera.replug()
-    for chamber in (1, 2):
-        r.firmware.restore_sensor(chamber)
-    r.firmware.inject_pump_fault(0)
+    r.clear_faults()
     wait_until(lambda: health(r.console)["connected"], "the worker reconnected")
     if health(r.console)["estop_latched"]:
         assert r.console.post(f"{API}/estop/reset").status_code == 200
@@ -157,17 +138,7 @@ def assert_at_zero(r: FaultRig) -> None:
 
 
 # --------------------------------------------------------------------------- recovered
-@pytest.mark.parametrize(
-    ("inject", "kind"),
-    [
-        (lambda r: r.transport.inject_garbage(), "garbled"),
-        (lambda r: r.transport.drop_replies(1), "timeout"),
-        (lambda r: r.transport.delay_replies(1, by_s=0.7), "timeout"),  # after the 0.5 s
-        (lambda r: r.transport.unplug(failed_opens=0), "reconnect"),  # a USB glitch
-        (lambda r: r.camera.time_out(1), "camera"),
-    ],
-    ids=["garbage", "dropped-reply", "late-reply", "port-glitch", "frame-timeout"],
-)
+@pytest.mark.parametrize(("inject", "kind"), RECOVERED_FAULTS)
 def test_a_recovered_fault_lets_the_job_go_on_and_is_logged_and_counted(
         rig: FaultRig, inject: Callable[[FaultRig], None], kind: str,
         caplog: pytest.LogCaptureFixture) -> None:

@@ -27,7 +27,7 @@ import pytest
 from fastapi.testclient import TestClient
 from server_fakes import LOCAL_URL, Console, health, make_settings, wait_until
 
-from hardware.firmware.launch import WATCHDOG_FIRED, RigProcess, start_rig
+from hardware.firmware.launch import RigProcess, start_rig
 from server.app import create_app
 from server.scene.panel import LATCH_WORDS, status_markdown
 from server.settings import Settings
@@ -136,15 +136,11 @@ def test_a_console_killed_mid_trial_is_caught_by_the_watchdog_and_the_next_start
             wait_until(lambda: samples_so_far() >= 3, "three samples of the trial stored",
                        timeout_s=60.0)
             assert http.get(f"{API}/health").json()["commanded_kpa"] != [0.0, 0.0]
-        assert WATCHDOG_FIRED not in "".join(process_rig.logged())  # fed while it ran
-        killed = time.monotonic()
-        os.kill(console.pid, signal.SIGKILL)
-        console.wait(timeout=10)
+        fired_s = process_rig.kill_and_time_watchdog(console)  # fed until the kill
     finally:
         if console.poll() is None:
             console.kill()
-    fired = process_rig.wait_for_log(WATCHDOG_FIRED, timeout_s=10.0)
-    assert fired - killed < WATCHDOG_MS / 1000 + 1.0  # its time, plus a beat and the load
+    assert fired_s < WATCHDOG_MS / 1000 + 1.0  # its time, plus a beat and the load
 
     with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
         restarted = Console(client, None, None, {})  # type: ignore[arg-type]
