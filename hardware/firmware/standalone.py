@@ -36,6 +36,8 @@ from hardware.protocol import DEFAULT_WATCHDOG_MS
 
 log = logging.getLogger(__name__)
 
+READER_SWITCH_INTERVAL_S = 0.001
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the plant (default 0)")
@@ -59,6 +61,9 @@ def run(args: argparse.Namespace) -> int:
     """Serve until SIGTERM or SIGINT; prints the pty's path first (and the camera's URL)."""
     if args.calibration_out is not None and args.camera_port is None:
         raise ConfigError("--calibration-out needs --camera-port (no camera, no calibration)")
+    # The reader thread that hears a VENT competes for the GIL with the plant's timer and
+    # the camera's renders: a short switch interval lets it in sooner (Python's is 5 ms).
+    sys.setswitchinterval(READER_SWITCH_INTERVAL_S)
     stop = threading.Event()
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda *_: stop.set())
