@@ -11,10 +11,10 @@ already). VENT is only for the e-stop and the firmware's watchdog.
 
 The e-stop is the one exception to the queue: :meth:`Worker.estop` latches, writes the VENT
 line from the calling thread (its reply is awaited on a thread of its own) and sets the
-running job's cancel flag, all in memory and at once;
-the queued jobs' rows are marked cancelled afterwards on another thread. ``_lock`` guards
-only in-memory state and is never held across I/O, so the e-stop, the health check and the
-stream never wait for the database or the rig.
+running job's cancel flag, all in memory and at once; the queued jobs' rows are marked
+cancelled afterwards on another thread. ``_lock`` guards only in-memory state and is never
+held across I/O, so the e-stop, the health check and the stream never wait for the
+database or the rig.
 
 While idle, the worker refreshes the rig snapshot from ``session.status()`` (health reads
 it), takes over a latch the firmware reports (its watchdog's, say) with its reason, logs the
@@ -196,8 +196,8 @@ class Worker:
 
         The latch is set first (the guard then refuses every further command), the VENT
         line is written from this thread (its reply awaited on another), the running job's
-        cancel flag is set and the queue is
-        emptied in memory; the queued jobs' rows are marked cancelled on another thread.
+        cancel flag is set and the queue is emptied in memory; the queued jobs' rows are
+        marked cancelled on another thread.
         """
         self.latch.trip(ESTOP_REASON)
         vented = self._venter.request()
