@@ -9,7 +9,9 @@ the scene and the REST API share one validation path and one queue.
 
 from __future__ import annotations
 
+import gc
 import logging
+import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import ExitStack, asynccontextmanager
 from typing import Any
@@ -23,10 +25,11 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 
 from controllers.control import METHOD_KINDS
-from hardware.errors import ConfigError
+from hardware.errors import CameraUnavailableError, ConfigError
 from hardware.pose import Pose
-from hardware.session import RigConfig
+from hardware.session import RigConfig, open_session
 from hardware.version import software_version
+from server.admission import AdmissionMiddleware
 from server.api.schemas import (
     DatasetCollect,
     ExperimentCreate,
@@ -46,7 +49,6 @@ from server.exposure import ExposureMiddleware, ExposurePolicy
 from server.jobs import Toolkit, Worker
 from server.registry import ModelRegistry
 from server.rig import ConsoleRig
-from server.rig_v1 import open_session_v1
 from server.scene.backend import (
     ActiveJob,
     ModelChoice,
@@ -67,9 +69,8 @@ RigOpener = Callable[[RigConfig], ConsoleRig]
 
 
 def open_console_rig(config: RigConfig) -> ConsoleRig:
-    """The app's rig: today's session behind the protocol-1 adapter (server/rig_v1.py);
-    ``hardware.session.open_session`` itself once the hardware branch is merged."""
-    return open_session_v1(config)
+    """The app's rig: ``hardware.session.open_session`` (the simulated bench by default)."""
+    return open_session(config)
 
 
 class ConsoleState:
@@ -87,8 +88,16 @@ class ConsoleState:
         self._last_outcome: TrialOutcome | None = None
 
     # ----------------------------------------------------------------- submissions
+    def _need_camera(self, job: str) -> None:
+        """Refuse at once, by name, a job that needs the tip pose on a rig without camera."""
+        if not self.session.has_camera:
+            raise CameraUnavailableError(
+                f"this rig has no camera ({self.settings.hardware_backend} backend without "
+                f"CATHETER_CAMERA_SOURCE): {job} needs the tip pose from camera images")
+
     def submit_trial(self, request: JobCreate, operator: str) -> int:
-        """Check the model and the target now (clear 4xx), then queue the trial."""
+        """Check the camera, the model and the target now (clear 4xx), then queue the trial."""
+        self._need_camera("a trial")
         row = self.registry.resolve(request.controller, request.model_id)
         stage_mm = self.worker.snapshot.get().stage_mm + request.stage_offset_mm
         self.registry.check_reachable(row, request.target.x_mm, request.target.y_mm, stage_mm)
@@ -104,6 +113,7 @@ class ConsoleState:
         return lambda name: name in pending or stored(name)
 
     def submit_collect(self, request: DatasetCollect, operator: str) -> int:
+        self._need_camera("a collection")
         taken = self._name_taken("collect", self.registry.dataset_name_taken)
         name = request.name or self.registry.unique_name("collected", taken)
         if taken(name):
@@ -123,7 +133,9 @@ class ConsoleState:
                                   operator)
 
     def submit_experiment(self, request: ExperimentCreate, operator: str) -> int:
-        """Check the runner and every controller's model now, then queue the experiment."""
+        """Check the camera, the runner and every controller's model now, then queue the
+        experiment."""
+        self._need_camera("an experiment")
         spec = self.worker.toolkit.experiments.get(request.experiment)
         if spec is None:
             raise UnavailableError(
@@ -156,6 +168,7 @@ class ConsoleState:
             latch_reason=latch.reason, latched_at=latch.latched_at,
             pressures_kpa=list(snap.pressures_kpa), commanded_kpa=list(snap.commanded_kpa),
             vented=snap.vented, sensor_faults=snap.sensor_faults, stage_mm=snap.stage_mm,
+            camera_available=snap.camera_available,
             last_pose=PosePublic.from_pose(snap.last_pose), rig_time_s=snap.time_s,
             active_job_id=None if active is None else active.job_id,
             queued_jobs=len(self.worker.queued_ids()),
@@ -203,7 +216,7 @@ class ConsoleState:
             connected=snap.connected, pose=snap.last_pose, pressures_kpa=snap.pressures_kpa,
             stage_mm=snap.stage_mm, estop_latched=latch.latched, latch_reason=latch.reason,
             commanded_kpa=snap.commanded_kpa, vented=snap.vented,
-            backbone_mm=snap.backbone_mm,
+            camera_available=snap.camera_available, backbone_mm=snap.backbone_mm,
             workspace_boundary_mm=None if workspace is None else workspace.polygon_mm,
             active_job=self._active_job(),
         )
@@ -306,11 +319,19 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         # More threads add no throughput (they share the GIL) but each one delays the
-        # event loop, which answers the e-stop and the health check.
+        # event loop, which answers the e-stop and the health check; a shorter switch
+        # interval bounds each wait of the loop's for the GIL.
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         with ExitStack() as stack:
+            stack.callback(sys.setswitchinterval, sys.getswitchinterval())
+            sys.setswitchinterval(settings.gil_switch_interval_s)
             app.state.console = build_console(settings, stack, open_rig, toolkit,
                                               bootstrap_progress)
+            # What start-up built lives as long as the console: out of the collector's
+            # sight, a full collection (which stops every thread, the e-stop's too) scans
+            # only what came after, milliseconds instead of a tenth of a second.
+            gc.freeze()
+            stack.callback(gc.unfreeze)
             if on_ready is not None:
                 on_ready(app.state.console)
             yield
@@ -327,9 +348,12 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["GET", "POST", "DELETE"],
                            allow_headers=["Authorization", "Content-Type"])
+    estop_paths = frozenset({f"{API_PREFIX}/estop"})
+    app.add_middleware(AdmissionMiddleware, limit=settings.api_concurrency,
+                       exempt=estop_paths | {f"{API_PREFIX}/health"})
     # Outermost: a foreign Host or a change from a foreign page never reaches the app.
     app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),
-                       open_paths=frozenset({f"{API_PREFIX}/estop"}))
+                       open_paths=estop_paths)
     if settings.static_dir.is_dir():
         app.mount(DASHBOARD_PATH, StaticFiles(directory=settings.static_dir, html=True),
                   name="dashboard")

@@ -10,23 +10,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from server_fakes import WAIT_S, FakeToolkit, running_console
+from server_fakes import WAIT_S, FakeToolkit, health, running_console, wait_until
 
 from hardware.errors import DeviceError
 from server.scene.panel import status_markdown
 
 API = "/api/v1"
-
-
-def wait_until(condition, what: str) -> None:
-    deadline = time.monotonic() + WAIT_S
-    while not condition():
-        assert time.monotonic() < deadline, f"never: {what}"
-        time.sleep(0.01)
-
-
-def health(console) -> dict:
-    return console.client.get(f"{API}/health").json()
 
 
 def test_each_job_kind_runs_from_a_module_of_its_own(console_app):
@@ -86,6 +75,14 @@ def test_the_estop_and_health_answer_while_every_pool_thread_and_the_store_are_s
     assert held.wait_job(queued)["state"] == "cancelled"
 
 
+def test_the_rest_estop_writes_the_vent_on_the_event_loop_thread_itself(console_app):
+    """No thread handoff before the line leaves (under load, one costs a round of the GIL):
+    the VENT is written by the thread that runs the request, the event loop's."""
+    loop_thread = console_app.client.portal.call(lambda: threading.current_thread().name)
+    assert console_app.client.post(f"{API}/estop").json()["latched"] is True
+    assert console_app.session.vent_threads == [loop_thread]
+
+
 def test_the_api_thread_pool_is_capped_to_api_threads(tmp_path):
     import anyio.to_thread
 
@@ -94,11 +91,20 @@ def test_the_api_thread_pool_is_capped_to_api_threads(tmp_path):
         assert limiter.total_tokens == 3
 
 
+def test_the_gil_switch_interval_is_short_while_serving_and_restored_after(tmp_path):
+    import sys
+
+    before = sys.getswitchinterval()
+    with running_console(tmp_path, gil_switch_interval_s=0.002) as console:
+        assert console.client.portal.call(sys.getswitchinterval) == 0.002
+    assert sys.getswitchinterval() == before
+
+
 def test_a_vent_that_fails_is_a_503_and_the_console_stays_latched(console_app):
     def broken_vent():
         raise DeviceError("fake: no reply to VENT after 3 tries")
 
-    console_app.state.worker._venter._vent = broken_vent
+    console_app.state.worker._venter._send_vent = lambda: broken_vent
     r = console_app.client.post(f"{API}/estop")
     assert r.status_code == 503 and "vent failed" in r.json()["detail"]
     assert "no reply to VENT" in r.json()["detail"]
@@ -301,3 +307,35 @@ def test_an_oversized_import_is_refused_and_leaves_nothing_behind(ready, monkeyp
     assert r.status_code == 422 and "larger than 1000 bytes" in r.json()["detail"]
     leftovers = [p.name for p in console.state.registry.datasets_dir.iterdir()]
     assert "huge" not in leftovers and not any(n.startswith(".import") for n in leftovers)
+
+
+def test_ordinary_requests_wait_their_turn_but_never_the_estop_or_health(tmp_path):
+    """With one slot taken by a stuck request, the next ordinary one waits; the e-stop and
+    the health check go straight through (the admission keeps the loop's turns short)."""
+    with running_console(tmp_path, api_concurrency=1) as console:
+        release, entered = threading.Event(), threading.Event()
+
+        def stuck_list_datasets():
+            entered.set()
+            release.wait(WAIT_S)
+            return []
+
+        console.state.registry.list_datasets = stuck_list_datasets
+        first = threading.Thread(target=console.client.get, args=(f"{API}/datasets",),
+                                 daemon=True)
+        first.start()
+        assert entered.wait(WAIT_S)
+        answered: list[int] = []
+        second = threading.Thread(
+            target=lambda: answered.append(console.client.get(f"{API}/jobs").status_code),
+            daemon=True)
+        second.start()
+        time.sleep(0.3)  # answered in milliseconds, were it let in
+        try:
+            assert health(console)["connected"] is True
+            assert console.client.post(f"{API}/estop").json()["latched"] is True
+            assert answered == []  # still waiting for the slot
+        finally:
+            release.set()
+        second.join(WAIT_S)
+        assert answered == [200]
