@@ -51,7 +51,8 @@ def main() -> None:
         with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
             r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
             dataset_id = _wait(client, r.json()["id"])["result"]["dataset_id"]
-            folder = client.app.state.console.registry.get_dataset(dataset_id).path
+            registry = client.app.state.console.registry
+            folder = registry.artifact_path(registry.get_dataset(dataset_id))
             xy = Dataset.load(folder).states[:, :2]
             rng = np.random.default_rng(np.random.SeedSequence(0))
             targets = xy[rng.choice(len(xy), TRIALS, replace=False)]

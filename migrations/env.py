@@ -1,8 +1,11 @@
 """Alembic environment: the console's tables, batch mode for SQLite.
 
 Called two ways: from the app (server/db/migrate.py hands over an open connection in
-``config.attributes["connection"]``; logging is left alone so uvicorn's loggers keep working)
-and from the `alembic` command line with alembic.ini (which may configure logging).
+``config.attributes["connection"]``, and the rig in ``config.attributes["rig_id"]``; logging
+is left alone so uvicorn's loggers keep working) and from the `alembic` command line with
+alembic.ini (which may configure logging). There the rig comes from ``-x rig_id=NAME``, else
+from the console's settings (``CATHETER_RIG_ID``, default ``<host name>-<backend>``), and
+the migrations take the same lock as the app's (server/db/migrate.py).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from logging.config import fileConfig
 from alembic import context
 
 from server.db.engine import create_db_engine
+from server.db.migrate import lock_for_migrations
 from server.db.tables import Base
 
 config = context.config
@@ -25,6 +29,15 @@ def _configure(**kwargs) -> None:
         compare_type=True,
         **kwargs,
     )
+
+
+def _command_line_rig() -> str:
+    given = context.get_x_argument(as_dictionary=True).get("rig_id")
+    if given:
+        return given
+    from server.settings import get_settings
+
+    return get_settings().resolved_rig_id
 
 
 def run_offline() -> None:
@@ -45,6 +58,7 @@ def run_online() -> None:
     engine = create_db_engine(config.get_main_option("sqlalchemy.url"))
     try:
         with engine.begin() as connection:
+            lock_for_migrations(connection)
             _configure(connection=connection)
             with context.begin_transaction():
                 context.run_migrations()
@@ -52,6 +66,8 @@ def run_online() -> None:
         engine.dispose()
 
 
+if config.attributes.get("rig_id") is None and config.attributes.get("connection") is None:
+    config.attributes["rig_id"] = _command_line_rig()
 if context.is_offline_mode():
     run_offline()
 else:

@@ -152,6 +152,7 @@ class ConsoleState:
         active = self.worker.active
         return HealthPublic(
             version=software_version(), backend=self.settings.hardware_backend,
+            rig_id=self.db.rig_id,
             connected=snap.connected, estop_latched=latch.latched,
             latch_reason=latch.reason, latched_at=latch.latched_at,
             pressures_kpa=list(snap.pressures_kpa), commanded_kpa=list(snap.commanded_kpa),
@@ -193,7 +194,7 @@ class ConsoleState:
 
     def list_models(self) -> list[ModelChoice]:
         return [ModelChoice(model_id=m.id, kind=m.kind, name=m.name, active=m.is_active)
-                for m in self.registry.list_models()]
+                for m in self.registry.list_models(rig=self.registry.rig_id)]
 
     def latest_state(self) -> SceneState:
         snap = self.worker.snapshot.get()
@@ -254,9 +255,9 @@ class ConsoleState:
 def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
                   toolkit: Toolkit, progress: BootstrapProgress | None) -> ConsoleState:
     """Build every part in lifespan order; `stack` tears them down in reverse."""
-    db = Database.from_url(settings.resolved_database_url)
+    db = Database.from_url(settings.resolved_database_url, rig_id=settings.resolved_rig_id)
     stack.callback(db.dispose)
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id=db.rig_id)
     with db.session() as s:
         stale = job_store.interrupt_unfinished(s)
     if stale:
@@ -265,7 +266,8 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     session = open_rig(settings.rig_config())
     stack.callback(session.close)
 
-    registry = ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model)
+    registry = ModelRegistry(db, settings.resolved_artifact_dir, toolkit.load_model,
+                             toolkit.save_model)
     bootstrap(settings, session, registry, toolkit, progress)
     registry.preload_active()
 

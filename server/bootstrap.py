@@ -1,7 +1,8 @@
 """First start on the simulator: collect the default dataset and train the default models.
 
-Everything is cached under the data directory (``datasets/default``, ``models/default-<kind>``)
-and recorded in the store, so a later start finds the rows and returns at once; a store that
+Everything is cached under the artifact folder (``datasets/default``, ``models/default-<kind>``;
+on a store several rigs share, ``<rig_id>-default`` and so on) and recorded in the store, so
+a later start finds this rig's rows and returns at once; a store that
 was deleted is rebuilt from the cached folders without collecting or training again. The
 preset ``paper`` uses the paper's protocol (2,586 samples), ``small`` a short one (a quick
 first look); ``off`` skips it. Both train with the ``fast`` preset: about 8x quicker than
@@ -58,7 +59,8 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
     needed = dict.fromkeys(tuple(spec.state_columns) for spec in toolkit.experiments.values())
     for columns in (full, *(c for c in needed if c != full)):
         for kind in DEFAULT_KINDS:
-            if any(tuple(m.state_columns) == columns for m in registry.list_models(kind)):
+            if any(tuple(m.state_columns) == columns
+                   for m in registry.list_models(kind, rig=registry.rig_id)):
                 continue
             try:
                 _default_model(kind, None if columns == full else columns, dataset_row,
@@ -76,22 +78,22 @@ def states_suffix(state_columns: tuple[str, ...] | None) -> str:
 
 def _default_dataset(settings: Settings, session: RigSession, registry: ModelRegistry,
                      toolkit: Any, report: BootstrapProgress) -> DatasetRow:
-    rows = registry.list_datasets()
+    rows = registry.list_datasets(rig=registry.rig_id)
     if rows:
         return rows[0]
-    folder = registry.datasets_dir / DEFAULT_DATASET
+    name = registry.rig_scoped_name(DEFAULT_DATASET)
+    folder = registry.datasets_dir / name
     if (folder / MANIFEST_NAME).is_file():
         log.info("registering the cached dataset %s", folder)
         dataset = Dataset.load(folder)
-        return registry.add_dataset(dataset, DEFAULT_DATASET, "bootstrap", OPERATOR,
-                                    folder=folder)
+        return registry.add_dataset(dataset, name, "bootstrap", OPERATOR, folder=folder)
     protocol = toolkit.collection_protocol(trial_sizes=PROTOCOL_SIZES[settings.bootstrap])
     log.info("first start: collecting the default dataset (%d samples)", protocol.n_samples)
     with session.claim("console bootstrap"):
         dataset = toolkit.collect_dataset(
             session, protocol, seed=BOOTSTRAP_SEED,
             progress=lambda done, total: report("collect", done, total))
-    return registry.add_dataset(dataset, DEFAULT_DATASET, "bootstrap", OPERATOR)
+    return registry.add_dataset(dataset, name, "bootstrap", OPERATOR)
 
 
 def _default_model(kind: str, state_columns: tuple[str, ...] | None, dataset_row: DatasetRow,
@@ -99,7 +101,7 @@ def _default_model(kind: str, state_columns: tuple[str, ...] | None, dataset_row
     """Register (cached) or train one default model; only the full-state one is active."""
     preset = TRAINING_PRESET
     suffix = states_suffix(state_columns)
-    name = f"default-{kind}{suffix}"
+    name = registry.rig_scoped_name(f"default-{kind}{suffix}")
     activate = state_columns is None
     folder = registry.models_dir / name
     if folder.is_dir():
@@ -111,7 +113,7 @@ def _default_model(kind: str, state_columns: tuple[str, ...] | None, dataset_row
                            operator=OPERATOR, activate=activate, folder=Path(folder))
         return
     log.info("first start: training the default %s model (preset %s)", name, preset)
-    dataset = Dataset.load(dataset_row.path)
+    dataset = Dataset.load(registry.artifact_path(dataset_row))
     step = f"train {kind}{suffix}"
 
     def on_progress(update: Any) -> None:

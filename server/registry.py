@@ -1,8 +1,12 @@
 """The model registry: datasets and model artifacts on disk, their rows in the store.
 
-Artifacts live under ``<data_dir>/datasets/<name>`` and ``<data_dir>/models/<name>``; the
-database holds what they are (hash, seed, metrics, provenance) and which model is active
-per kind. Loaded models are cached, so a trial does not re-read weights. The registry also
+Artifacts live in the artifact folder (the setting ``artifact_dir``, by default ``data_dir``)
+under ``datasets/<name>`` and ``models/<name>``; the database holds what they are (hash,
+seed, metrics, provenance), their paths relative to the artifact folder, and which model is
+active per kind for each rig. Consoles that share a database mount one shared artifact
+folder, each where it likes: the relative paths resolve on every machine (paths stored
+before, absolute, are used as they are). Loaded models are cached, so a trial does not
+re-read weights. The registry also
 knows each dataset's workspace (the convex hull of its measured tip positions with the stage
 at 0 mm), which is how a job's target is checked for reachability before it is queued.
 """
@@ -30,7 +34,7 @@ from hardware.version import software_version
 from server.db import catalog
 from server.db.engine import Database
 from server.db.tables import DatasetRow, ModelRow
-from server.errors import ConflictError, NotFoundError
+from server.errors import ConflictError, NotFoundError, UnavailableError
 
 log = logging.getLogger(__name__)
 
@@ -130,11 +134,13 @@ class Workspace:
 
 
 class ModelRegistry:
-    """Datasets and models of one data directory; safe to call from any thread."""
+    """Datasets and models of one artifact folder (`data_dir`), as seen by the console of
+    rig ``db.rig_id``; safe to call from any thread."""
 
     def __init__(self, db: Database, data_dir: Path, load_model: ModelLoader,
                  save_model: ModelSaver) -> None:
         self.db = db
+        self.rig_id = db.rig_id
         self.data_dir = Path(data_dir)
         self.datasets_dir = Path(data_dir) / "datasets"
         self.models_dir = Path(data_dir) / "models"
@@ -143,6 +149,35 @@ class ModelRegistry:
         self._lock = threading.Lock()
         self._models: dict[int, Any] = {}
         self._workspaces: dict[int, Workspace | None] = {}
+
+    # ----------------------------------------------------------------- artifact paths
+    def stored_path(self, folder: Path) -> str:
+        """How the store records `folder`: relative to the artifact folder (absolute when
+        outside it, as an artifact registered from elsewhere is)."""
+        folder = Path(folder).resolve()
+        try:
+            return folder.relative_to(self.data_dir.resolve()).as_posix()
+        except ValueError:
+            return str(folder)
+
+    def artifact_path(self, row: DatasetRow | ModelRow) -> Path:
+        """Where `row`'s folder is on this machine; UnavailableError when it is not there
+        (on a shared store: this console's ``artifact_dir`` is not the shared folder)."""
+        folder = self.data_dir / row.path
+        if not folder.is_dir():
+            raise UnavailableError(
+                f"the folder of {row.name!r} ({row.path}, made on rig {row.rig_id!r}) is not "
+                f"in this console's artifact folder {self.data_dir}; consoles that share a "
+                "database must set CATHETER_ARTIFACT_DIR to the shared artifact folder")
+        return folder
+
+    def rig_scoped_name(self, name: str) -> str:
+        """`name` on an embedded (SQLite) store; ``<rig_id>-<name>`` on a server store that
+        several rigs may share, where names are unique across the rigs (the first start's
+        defaults, ``default`` and ``default-<kind>``, are then each rig's own)."""
+        if self.db.engine.dialect.name == "sqlite":
+            return name
+        return f"{self.rig_id}-{name}"
 
     # ----------------------------------------------------------------- datasets
     def add_dataset(self, dataset: Dataset, name: str, source: str, operator: str,
@@ -187,21 +222,22 @@ class ModelRegistry:
         rig = manifest.get("rig", {}) if isinstance(manifest.get("rig"), dict) else {}
         with self.db.session() as s:
             return catalog.add_dataset(
-                s, name=name, path=str(folder), source=source, seed=manifest.get("seed"),
-                plant_config_hash=rig.get("plant_config_hash"),
+                s, name=name, path=self.stored_path(folder), source=source,
+                seed=manifest.get("seed"), plant_config_hash=rig.get("plant_config_hash"),
                 software_version=software_version(), operator=operator, manifest=manifest,
                 **contents)
 
-    def list_datasets(self) -> list[DatasetRow]:
+    def list_datasets(self, rig: str | None = None) -> list[DatasetRow]:
+        """Every rig's datasets, or `rig`'s."""
         with self.db.session() as s:
-            return catalog.list_datasets(s)
+            return catalog.list_datasets(s, rig)
 
     def get_dataset(self, dataset_id: int) -> DatasetRow:
         with self.db.session() as s:
             return catalog.get_dataset(s, dataset_id)
 
     def load_dataset(self, dataset_id: int) -> Dataset:
-        return Dataset.load(self.get_dataset(dataset_id).path)
+        return Dataset.load(self.artifact_path(self.get_dataset(dataset_id)))
 
     def unique_name(self, base: str, taken: Callable[[str], bool]) -> str:
         name, n = base, 1
@@ -231,7 +267,7 @@ class ModelRegistry:
         manifest = to_json(model.manifest)
         with self.db.session() as s:
             row = catalog.add_model(
-                s, name=name, kind=kind, dataset_id=dataset_id, path=str(folder),
+                s, name=name, kind=kind, dataset_id=dataset_id, path=self.stored_path(folder),
                 model_hash=directory_hash(folder), seed=seed, preset=preset,
                 state_columns=list(manifest.get("state_columns", [])), metrics=metrics,
                 manifest=manifest, is_active=False, software_version=software_version(),
@@ -243,9 +279,10 @@ class ModelRegistry:
             self._models[row.id] = model
         return row
 
-    def list_models(self, kind: str | None = None) -> list[ModelRow]:
+    def list_models(self, kind: str | None = None, rig: str | None = None) -> list[ModelRow]:
+        """Every rig's models (of `kind`), or `rig`'s."""
         with self.db.session() as s:
-            return catalog.list_models(s, kind)
+            return catalog.list_models(s, kind, rig)
 
     def get_model(self, model_id: int) -> ModelRow:
         with self.db.session() as s:
@@ -261,7 +298,7 @@ class ModelRegistry:
             row = catalog.delete_model(s, model_id)
         with self._lock:
             self._models.pop(model_id, None)
-        folder = Path(row.path)
+        folder = self.data_dir / row.path
         if folder.is_dir() and folder.resolve().is_relative_to(self.models_dir.resolve()):
             shutil.rmtree(folder)
         return row
@@ -292,9 +329,9 @@ class ModelRegistry:
 
     def resolve_for_states(self, controller: str, state_columns: tuple[str, ...]) -> ModelRow:
         """The model `controller` uses in an experiment whose models have `state_columns`:
-        its kind's active model if that one fits, else the newest that does."""
+        its kind's active model if that one fits, else this rig's newest that does."""
         kind = self.resolve_kind(controller)
-        fitting = [m for m in self.list_models(kind)
+        fitting = [m for m in self.list_models(kind, rig=self.rig_id)
                    if tuple(m.state_columns) == tuple(state_columns)]
         if not fitting:
             raise NotFoundError(
@@ -304,9 +341,9 @@ class ModelRegistry:
         return (active or fitting)[-1]
 
     def preload_active(self) -> None:
-        """Load the active models now, so the first trial after start-up does not pay for
-        reading weights and importing torch (about 2 s, measured on the first click)."""
-        for row in self.list_models():
+        """Load this rig's active models now, so the first trial after start-up does not pay
+        for reading weights and importing torch (about 2 s, measured on the first click)."""
+        for row in self.list_models(rig=self.rig_id):
             if row.is_active:
                 try:
                     self.load(row)
@@ -318,7 +355,7 @@ class ModelRegistry:
         with self._lock:
             if row.id in self._models:
                 return self._models[row.id]
-        model = self._load_model(Path(row.path))
+        model = self._load_model(self.artifact_path(row))
         with self._lock:
             return self._models.setdefault(row.id, model)
 

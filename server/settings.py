@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import re
 import secrets
+import socket
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
@@ -21,11 +23,14 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from hardware.errors import ConfigError
 from hardware.limits import SafetyLimits
 from hardware.session import RigConfig
+from server.db.tables import RIG_ID_LENGTH
 
 ENV_FILE_VARIABLE = "CATHETER_ENV_FILE"
 MIN_TOKEN_LENGTH = 16
 LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain"})
 REPO_STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
+
+RIG_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
 
 BootstrapPreset = Literal["paper", "small", "off"]
 
@@ -41,6 +46,14 @@ class Settings(BaseSettings):
     database_url: str | None = Field(
         None, description="any SQLAlchemy URL; default sqlite:///<data_dir>/console.db"
     )
+    rig_id: str | None = Field(
+        None, min_length=1, max_length=RIG_ID_LENGTH, pattern=RIG_ID_PATTERN,
+        description="the rig this console drives, stamped on every job, trial, dataset and "
+        "model it makes; default <host name>-<hardware_backend>")
+    artifact_dir: Path | None = Field(
+        None, description="where dataset and model folders live (the store records paths "
+        "relative to it); default data_dir. Consoles sharing a database mount one shared "
+        "folder here")
     host: str = Field("127.0.0.1", description="bind address of the API and dashboard")
     port: int = Field(8000, ge=0, le=65535)
     viser_host: str = Field("127.0.0.1", description="bind address of the 3D console; beyond "
@@ -100,6 +113,14 @@ class Settings(BaseSettings):
         return f"sqlite:///{(self.data_dir / 'console.db').resolve()}"
 
     @property
+    def resolved_rig_id(self) -> str:
+        return self.rig_id or default_rig_id(self.hardware_backend)
+
+    @property
+    def resolved_artifact_dir(self) -> Path:
+        return self.artifact_dir or self.data_dir
+
+    @property
     def is_loopback(self) -> bool:
         return is_loopback_host(self.host)
 
@@ -153,6 +174,13 @@ class Settings(BaseSettings):
             )
         except ValueError as e:
             raise ConfigError(f"hardware settings are incomplete: {e}") from e
+
+
+def default_rig_id(backend: str) -> str:
+    """``<host name>-<backend>`` in the characters a rig id allows: one machine may drive a
+    real rig and run a simulated one, and those must not share their jobs or models."""
+    host = re.sub(r"[^A-Za-z0-9._-]+", "-", socket.gethostname()).strip("-._") or "host"
+    return f"{host[:RIG_ID_LENGTH - len(backend) - 1]}-{backend}"
 
 
 def is_loopback_host(host: str) -> bool:

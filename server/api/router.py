@@ -21,6 +21,7 @@ from server.api.routes import (
     health,
     jobs,
     models,
+    rigs,
     stream,
     summary,
     trials,
@@ -28,5 +29,5 @@ from server.api.routes import (
 
 api_router = APIRouter()
 for module in (health, estop, jobs, models, datasets, controllers, trials, summary,
-               experiments, stream):
+               experiments, stream, rigs):
     api_router.include_router(module.router)

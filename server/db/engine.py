@@ -2,6 +2,9 @@
 
 WAL lets the API read while the worker thread writes trial samples; ``busy_timeout`` makes a
 writer wait for the lock instead of failing; SQLite enforces foreign keys only when asked.
+A server database (PostgreSQL, shared by several consoles) checks each pooled connection
+before use, so a database restart costs a reconnect, not a failed request. Every session
+knows the rig it works for (server/db/rows.py: ``rig_of``).
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ from pathlib import Path
 from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import StaticPool
+
+from server.db.rows import RIG_KEY
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +36,8 @@ def create_db_engine(url: str) -> Engine:
             kwargs["poolclass"] = StaticPool  # one shared connection, or each sees its own DB
         else:
             Path(database).parent.mkdir(parents=True, exist_ok=True)
+    else:
+        kwargs["pool_pre_ping"] = True
     engine = create_engine(url, **kwargs)
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
@@ -49,15 +56,17 @@ def _sqlite_pragmas(dbapi_connection, _record) -> None:
 
 
 class Database:
-    """An engine plus its session factory; `session()` commits on success, rolls back else."""
+    """An engine plus its session factory for the console of rig `rig_id`; `session()`
+    commits on success, rolls back else."""
 
-    def __init__(self, engine: Engine) -> None:
+    def __init__(self, engine: Engine, *, rig_id: str) -> None:
         self.engine = engine
-        self._factory = sessionmaker(engine, expire_on_commit=False)
+        self.rig_id = rig_id
+        self._factory = sessionmaker(engine, expire_on_commit=False, info={RIG_KEY: rig_id})
 
     @classmethod
-    def from_url(cls, url: str) -> Database:
-        return cls(create_db_engine(url))
+    def from_url(cls, url: str, *, rig_id: str) -> Database:
+        return cls(create_db_engine(url), rig_id=rig_id)
 
     @contextmanager
     def session(self) -> Iterator[Session]:

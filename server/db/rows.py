@@ -1,4 +1,5 @@
-"""The row operations every repository module shares: insert, fetch by id, assign fields.
+"""The row operations every repository module shares: insert, fetch by id, assign fields,
+and the rig a session works for.
 
 Each flushes, so a new row has its id and server defaults before the caller's commit.
 """
@@ -13,6 +14,14 @@ from server.db.tables import Base
 from server.errors import NotFoundError
 
 RowT = TypeVar("RowT", bound=Base)
+RIG_KEY = "rig_id"
+
+
+def rig_of(session: Session) -> str:
+    """The rig of the console that opened `session` (``Database(rig_id=...)``): the
+    repository functions stamp it on the rows they create and scope the per-rig choices by
+    it (active models, start-up recovery, the first-start lookups)."""
+    return session.info[RIG_KEY]
 
 
 def insert_row(session: Session, row: RowT) -> RowT:

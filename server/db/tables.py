@@ -3,7 +3,9 @@
 Every dataset, model and trial carries its provenance: content or model hash, seed, plant
 config hash, software version and operator, so a result can be traced to what produced it.
 Times are stored as UTC. Trial samples are rows of their own, written one by one as they
-arrive, so a crash mid-trial keeps everything already measured.
+arrive, so a crash mid-trial keeps everything already measured. Datasets, models, jobs and
+trials also carry the rig that made them (``rig_id``), so that several consoles can share
+one store (docs/console.md, "Several rigs, one store").
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ NAMING_CONVENTION = {
 }
 
 HASH_LENGTH = 64
+RIG_ID_LENGTH = 64
 
 
 class UTCDateTime(TypeDecorator[datetime]):
@@ -48,6 +51,12 @@ def utc_now() -> datetime:
     return datetime.now(UTC)
 
 
+def rig_column() -> Mapped[str]:
+    """The rig that made the row; the store stamps it (server/db/rows.py). The server default
+    only serves rows written by hand in SQL: they belong to no rig."""
+    return mapped_column(String(RIG_ID_LENGTH), index=True, server_default="")
+
+
 class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING_CONVENTION)
     type_annotation_map = {
@@ -61,6 +70,7 @@ class DatasetRow(Base):
     __tablename__ = "datasets"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[str] = rig_column()
     name: Mapped[str] = mapped_column(String(120), unique=True)
     path: Mapped[str] = mapped_column(String(1000))
     source: Mapped[str] = mapped_column(String(40))
@@ -81,6 +91,7 @@ class ModelRow(Base):
     __tablename__ = "models"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[str] = rig_column()
     name: Mapped[str] = mapped_column(String(120), unique=True)
     kind: Mapped[str] = mapped_column(String(16), index=True)
     dataset_id: Mapped[int | None] = mapped_column(
@@ -103,6 +114,7 @@ class JobRow(Base):
     __tablename__ = "jobs"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[str] = rig_column()
     kind: Mapped[str] = mapped_column(String(20))
     state: Mapped[str] = mapped_column(String(12), index=True)
     progress: Mapped[float] = mapped_column(default=0.0)
@@ -120,6 +132,7 @@ class TrialRow(Base):
     __tablename__ = "trials"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[str] = rig_column()
     job_id: Mapped[int | None] = mapped_column(
         ForeignKey("jobs.id", ondelete="SET NULL"), index=True
     )

@@ -1,4 +1,8 @@
-"""Repository functions for trials and their samples; each sample is its own commit."""
+"""Repository functions for trials and their samples; each sample is its own commit.
+
+A trial belongs to the rig whose console ran it (its samples with it); lists show every rig
+unless filtered by ``rig``.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +13,7 @@ from typing import Any
 from sqlalchemy import ColumnElement, Select, func, select
 from sqlalchemy.orm import Session, selectinload
 
-from server.db.rows import assign_fields, insert_row
+from server.db.rows import assign_fields, insert_row, rig_of
 from server.db.tables import TrialRow, TrialSampleRow
 from server.errors import NotFoundError, QueryError
 
@@ -29,6 +33,7 @@ class TrialFilter:
     model_id: int | None = None
     status: str | None = None
     experiment: str | None = None
+    rig: str | None = None
 
     def apply(self, query: Select) -> Select:
         if self.since is not None:
@@ -39,6 +44,8 @@ class TrialFilter:
             value = getattr(self, name)
             if value is not None:
                 query = query.where(getattr(TrialRow, name) == value)
+        if self.rig is not None:
+            query = query.where(TrialRow.rig_id == self.rig)
         return query
 
 
@@ -67,7 +74,7 @@ class TrialSort:
 
 
 def create_trial(session: Session, **fields: Any) -> TrialRow:
-    return insert_row(session, TrialRow(status="running", **fields))
+    return insert_row(session, TrialRow(status="running", rig_id=rig_of(session), **fields))
 
 
 def add_sample(session: Session, trial_id: int, seq: int, **fields: Any) -> TrialSampleRow:
@@ -105,6 +112,8 @@ def finished_trials(session: Session, where: TrialFilter) -> list[TrialRow]:
 
 
 def latest_finished(session: Session) -> TrialRow | None:
-    """The newest trial that is no longer running."""
-    query = select(TrialRow).where(TrialRow.status != "running").order_by(TrialRow.id.desc())
+    """The newest trial of this rig that is no longer running (what its 3D console shows)."""
+    query = (select(TrialRow).where(TrialRow.status != "running",
+                                    TrialRow.rig_id == rig_of(session))
+             .order_by(TrialRow.id.desc()))
     return session.scalar(query.limit(1))

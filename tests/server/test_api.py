@@ -99,7 +99,8 @@ def test_missing_things_are_404_with_a_reason(console_app):
 
 def test_import_csv_and_its_errors(ready, tmp_path):
     console, dataset_id, _ = ready
-    folder = console.state.registry.get_dataset(dataset_id).path
+    registry = console.state.registry
+    folder = registry.artifact_path(registry.get_dataset(dataset_id))
     data = (Path(folder) / CSV_NAME).read_bytes()
     r = console.post(f"{API}/datasets/import", params={"name": "lab-2024"}, content=data,
                      headers={"Content-Type": "text/csv"})
@@ -122,7 +123,8 @@ def test_activate_and_delete_models(ready):
     r = console.post(f"{API}/models/{second}/activate")
     assert r.status_code == 200 and r.json()["is_active"] is True
     assert client.get(f"{API}/models/{first}").json()["is_active"] is False
-    folder = Path(console.state.registry.get_model(first).path)
+    registry = console.state.registry
+    folder = registry.artifact_path(registry.get_model(first))
     assert client.delete(f"{API}/models/{first}").status_code == 204
     assert not folder.exists()
     assert client.get(f"{API}/models/{first}").status_code == 404

@@ -50,7 +50,8 @@ def test_a_trial_on_the_simulated_bench_lands_in_the_store(tmp_path):
         assert trained["state"] == "succeeded", trained
 
         # Aim at a pose the bench really reached: the sample nearest the data's centre.
-        folder = client.app.state.console.registry.get_dataset(dataset_id).path
+        registry = client.app.state.console.registry
+        folder = registry.artifact_path(registry.get_dataset(dataset_id))
         xy = Dataset.load(folder).states[:, :2]
         x_mm, y_mm = xy[np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1))]
         r = client.post(f"{API}/jobs", json={

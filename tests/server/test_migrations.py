@@ -24,7 +24,7 @@ def tables(db: Database) -> set[str]:
 
 @pytest.fixture
 def db(tmp_path: Path):
-    database = Database.from_url(f"sqlite:///{tmp_path / 'store' / 'console.db'}")
+    database = Database.from_url(f"sqlite:///{tmp_path / 'store' / 'console.db'}", rig_id="rig-a")
     yield database
     database.dispose()
 
@@ -52,33 +52,33 @@ def populate(db: Database) -> None:
 
 def test_upgrade_and_downgrade_an_empty_database(db):
     assert migrate.current_revision(db.engine) is None
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id="rig-a")
     assert migrate.current_revision(db.engine) == migrate.head_revision()
     assert tables(db) == TABLES
     migrate.downgrade(db.engine, "base")
     assert tables(db) == set() and migrate.current_revision(db.engine) is None
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id="rig-a")
     assert tables(db) == TABLES
 
 
 def test_upgrade_and_downgrade_a_populated_database(db):
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id="rig-a")
     populate(db)
-    migrate.upgrade(db.engine)  # at head already: a no-op that keeps the rows
+    migrate.upgrade(db.engine, rig_id="rig-a")  # at head already: a no-op that keeps the rows
     with db.session() as s:
         assert s.execute(text("SELECT count(*) FROM trial_samples")).scalar() == 1
     migrate.downgrade(db.engine, "base")
     assert tables(db) == set()
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id="rig-a")
     populate(db)
     with db.session() as s:
         assert s.execute(text("SELECT count(*) FROM trials")).scalar() == 1
 
 
 def test_0002_gives_existing_trials_a_zero_fault_count_and_keeps_their_samples(db):
-    migrate.upgrade(db.engine, "0001")
+    migrate.upgrade(db.engine, "0001", rig_id="rig-a")
     populate(db)
-    migrate.upgrade(db.engine, "0002")
+    migrate.upgrade(db.engine, "0002", rig_id="rig-a")
     with db.session() as s:
         assert s.execute(text("SELECT fault_count FROM trials")).scalar() == 0
         assert s.execute(text("SELECT count(*) FROM trial_samples")).scalar() == 1
@@ -90,7 +90,7 @@ def test_0002_gives_existing_trials_a_zero_fault_count_and_keeps_their_samples(d
 
 
 def test_the_migrated_schema_matches_the_tables(db):
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id="rig-a")
     from alembic.autogenerate import compare_metadata
     from alembic.runtime.migration import MigrationContext
 
@@ -100,7 +100,7 @@ def test_the_migrated_schema_matches_the_tables(db):
 
 
 def test_sqlite_runs_wal_with_foreign_keys_and_a_busy_timeout(db):
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id="rig-a")
     with db.engine.connect() as connection:
         assert connection.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert connection.execute(text("PRAGMA foreign_keys")).scalar() == 1
@@ -117,7 +117,7 @@ def test_sqlite_runs_wal_with_foreign_keys_and_a_busy_timeout(db):
 def test_in_app_migrations_leave_the_loggers_alone(db):
     uvicorn_log = logging.getLogger("uvicorn.error")
     uvicorn_log.disabled = False
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id="rig-a")
     assert not uvicorn_log.disabled
 
 
@@ -126,7 +126,7 @@ def test_the_alembic_command_line_config_works(tmp_path):
     url = f"sqlite:///{tmp_path / 'cli.db'}"
     config.set_main_option("sqlalchemy.url", url)
     command.upgrade(config, "head")
-    db = Database.from_url(url)
+    db = Database.from_url(url, rig_id="rig-a")
     try:
         assert tables(db) == TABLES
         command.downgrade(config, "base")

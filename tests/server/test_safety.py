@@ -7,7 +7,6 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 from server_fakes import WAIT_S, FakeToolkit, running_console
@@ -257,7 +256,8 @@ def test_the_csv_import_parses_in_a_child_process_while_health_answers(ready, mo
     from hardware.dataset import CSV_NAME, Dataset
 
     console, dataset_id, _ = ready
-    data = (Path(console.state.registry.get_dataset(dataset_id).path) / CSV_NAME).read_bytes()
+    registry = console.state.registry
+    data = (registry.artifact_path(registry.get_dataset(dataset_id)) / CSV_NAME).read_bytes()
     entered, release = threading.Event(), threading.Event()
     original = Dataset.read_csv.__func__
 

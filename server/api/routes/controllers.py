@@ -1,4 +1,4 @@
-"""Controllers: which methods exist, the model kind each needs and its active model."""
+"""Controllers: which methods exist, the model kind each needs and this rig's active model."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ router = APIRouter(prefix="/controllers", tags=["controllers"])
 
 @router.get("", response_model=list[ControllerPublic])
 def list_controllers(console: ConsoleDep) -> list[ControllerPublic]:
-    active = {m.kind: m.id for m in console.registry.list_models() if m.is_active}
+    registry = console.registry
+    active = {m.kind: m.id for m in registry.list_models(rig=registry.rig_id) if m.is_active}
     return [ControllerPublic(name=name, model_kind=kind,
                              description=CONTROLLER_DESCRIPTIONS[name],
                              active_model_id=active.get(kind))

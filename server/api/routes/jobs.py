@@ -6,6 +6,7 @@ from fastapi import APIRouter, Query, status
 
 from server.api.deps import ConsoleDep, OperatorDep
 from server.api.schemas import JobCreate, JobPublic, JobState, Page
+from server.api.schemas.rigs import RigQuery
 from server.db import jobs as job_store
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -24,10 +25,10 @@ def submit_job(request: JobCreate, console: ConsoleDep, operator: OperatorDep) -
 
 @router.get("", response_model=Page[JobPublic])
 def list_jobs(console: ConsoleDep, state: JobState | None = None,
-              offset: int = Query(0, ge=0), limit: int = Query(50, ge=1, le=500)
-              ) -> Page[JobPublic]:
+              offset: int = Query(0, ge=0), limit: int = Query(50, ge=1, le=500),
+              rig: RigQuery = None) -> Page[JobPublic]:
     with console.db.session() as s:
-        rows, total = job_store.list_jobs(s, state, offset, limit)
+        rows, total = job_store.list_jobs(s, state, offset, limit, rig)
         items = [JobPublic.model_validate(r) for r in rows]
     return Page[JobPublic](items=items, total=total, offset=offset, limit=limit)
 
@@ -39,6 +40,9 @@ def get_job(job_id: int, console: ConsoleDep) -> JobPublic:
 
 @router.post("/{job_id}/cancel", response_model=JobPublic)
 def cancel_job(job_id: int, console: ConsoleDep, _operator: OperatorDep) -> JobPublic:
-    """A queued job ends at once; a running one stops before its next rig command."""
+    """A queued job ends at once; a running one stops before its next rig command. Another
+    rig's job is 409: only the console that drives that rig can stop it."""
+    with console.db.session() as s:
+        job_store.refuse_another_rigs_job(s, job_id)
     console.worker.cancel(job_id)
     return job_public(console, job_id)

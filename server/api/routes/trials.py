@@ -12,6 +12,7 @@ from fastapi.responses import Response
 
 from server.api.deps import ConsoleDep
 from server.api.schemas import Page, PosePublic, TrialDetail, TrialPublic, TrialSamplePublic
+from server.api.schemas.rigs import RigQuery
 from server.db import trials as trial_store
 from server.db.tables import TrialRow, TrialSampleRow
 
@@ -23,7 +24,7 @@ SAMPLE_CSV_COLUMNS = (
     "measured_x_mm", "measured_y_mm", "measured_theta_deg",
 )
 TRIAL_CSV_COLUMNS = (
-    "id", "job_id", "experiment", "controller", "model_id", "model_hash", "status",
+    "id", "job_id", "rig_id", "experiment", "controller", "model_id", "model_hash", "status",
     "target_x_mm", "target_y_mm", "target_theta_deg", "imaging_budget", "stage_offset_mm",
     "steps", "final_x_mm", "final_y_mm", "final_theta_deg", "position_error_mm",
     "orientation_error_deg", "time_to_stable_s", "images_used", "clipped_steps", "fault_count",
@@ -39,8 +40,9 @@ def trial_filter(
     model_id: int | None = None,
     status: str | None = None,
     experiment: str | None = None,
+    rig: RigQuery = None,
 ) -> trial_store.TrialFilter:
-    return trial_store.TrialFilter(since, until, controller, model_id, status, experiment)
+    return trial_store.TrialFilter(since, until, controller, model_id, status, experiment, rig)
 
 
 FilterDep = Annotated[trial_store.TrialFilter, Depends(trial_filter)]

@@ -12,6 +12,7 @@ from server.api.schemas.common import ControllerName, ModelKind, PublicModel, St
 
 class DatasetPublic(PublicModel):
     id: int
+    rig_id: str = Field(..., description="the rig whose console made it")
     name: str
     source: str
     content_hash: str
@@ -39,6 +40,7 @@ class DatasetCollect(StrictModel):
 
 class ModelPublic(PublicModel):
     id: int
+    rig_id: str = Field(..., description="the rig whose console made it")
     name: str
     kind: ModelKind
     dataset_id: int | None

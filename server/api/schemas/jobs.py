@@ -30,6 +30,7 @@ class JobCreate(StrictModel):
 
 class JobPublic(PublicModel):
     id: int
+    rig_id: str = Field(..., description="the rig whose console made it")
     kind: JobKind
     state: JobState
     progress: float = Field(..., ge=0.0, le=1.0, description="fraction done")

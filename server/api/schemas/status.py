@@ -16,6 +16,7 @@ class HealthPublic(BaseModel):
     status: str = "ok"
     version: str
     backend: str
+    rig_id: str = Field(..., description="the rig this console drives (setting rig_id)")
     connected: bool
     estop_latched: bool
     latch_reason: str = Field(..., description="none, estop, watchdog or sensor")

@@ -12,6 +12,7 @@ from server.api.schemas.common import PosePublic, PublicModel
 
 class TrialPublic(PublicModel):
     id: int
+    rig_id: str = Field(..., description="the rig whose console made it")
     job_id: int | None
     experiment: str | None
     controller: str
