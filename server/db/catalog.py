@@ -21,7 +21,11 @@ from server.errors import ConflictError
 def add_dataset(session: Session, **fields: Any) -> DatasetRow:
     if session.scalar(select(DatasetRow.id).where(DatasetRow.name == fields["name"])):
         raise ConflictError(f"a dataset named {fields['name']!r} exists already")
-    return insert_row(session, DatasetRow(rig_id=rig_of(session), **fields))
+    try:
+        return insert_row(session, DatasetRow(rig_id=rig_of(session), **fields))
+    except IntegrityError as e:  # another console took the name since the check above
+        raise ConflictError(f"dataset {fields['name']!r} clashes with a stored one: "
+                            f"{e.orig}") from e
 
 
 def get_dataset(session: Session, dataset_id: int) -> DatasetRow:

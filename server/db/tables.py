@@ -13,7 +13,16 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, ForeignKey, MetaData, String, UniqueConstraint
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    DateTime,
+    ForeignKey,
+    Integer,
+    MetaData,
+    String,
+    UniqueConstraint,
+)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
@@ -28,6 +37,8 @@ NAMING_CONVENTION = {
 
 HASH_LENGTH = 64
 RIG_ID_LENGTH = 64
+# Seeds are 64-bit: SQLite's INTEGER is already, PostgreSQL's needs BIGINT (migration 0003).
+SEED_TYPE = Integer().with_variant(BigInteger(), "postgresql")
 
 
 class UTCDateTime(TypeDecorator[datetime]):
@@ -79,7 +90,7 @@ class DatasetRow(Base):
     n_trials: Mapped[int]
     input_columns: Mapped[list[Any]]
     state_columns: Mapped[list[Any]]
-    seed: Mapped[int | None]
+    seed: Mapped[int | None] = mapped_column(SEED_TYPE)
     plant_config_hash: Mapped[str | None] = mapped_column(String(HASH_LENGTH))
     software_version: Mapped[str] = mapped_column(String(40))
     operator: Mapped[str] = mapped_column(String(80))
@@ -99,7 +110,7 @@ class ModelRow(Base):
     )
     path: Mapped[str] = mapped_column(String(1000))
     model_hash: Mapped[str] = mapped_column(String(HASH_LENGTH))
-    seed: Mapped[int]
+    seed: Mapped[int] = mapped_column(SEED_TYPE)
     preset: Mapped[str] = mapped_column(String(40))
     state_columns: Mapped[list[Any]]
     metrics: Mapped[dict[str, Any]]
@@ -161,7 +172,7 @@ class TrialRow(Base):
     images_used: Mapped[int | None]
     clipped_steps: Mapped[int | None]
     fault_count: Mapped[int] = mapped_column(default=0, server_default="0")
-    seed: Mapped[int | None]
+    seed: Mapped[int | None] = mapped_column(SEED_TYPE)
     plant_config_hash: Mapped[str | None] = mapped_column(String(HASH_LENGTH))
     software_version: Mapped[str] = mapped_column(String(40))
     operator: Mapped[str] = mapped_column(String(80))

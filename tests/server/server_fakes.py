@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
 from hardware.errors import (
@@ -42,6 +43,10 @@ from server.jobs import ExperimentSpec, Toolkit
 from server.rig import RigStatusView
 from server.settings import Settings
 
+# Run a test (or, as `pytestmark`, a module) on SQLite and on PostgreSQL (conftest.py).
+BOTH_STORES = pytest.mark.parametrize(
+    "database_url", ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)],
+    indirect=True)
 WAIT_S = 15.0
 TOKEN = "s3cret-token-for-tests"
 LOCAL_URL = "http://127.0.0.1"  # the Host the console answers to (TestClient's is foreign)
