@@ -1,4 +1,9 @@
-"""The REST API on a fake rig: every endpoint's success and its errors (never a 500)."""
+"""The REST API on a fake rig: every endpoint's success and its errors (never a 500).
+
+The tests that write or query the store (catalog, trials with their samples, filters, sorts
+with NULLs, the CSV export, summaries, experiments, crash recovery) run on SQLite and on
+PostgreSQL (BOTH_STORES); validation, streams and the scene run on SQLite only.
+"""
 
 from __future__ import annotations
 
@@ -14,7 +19,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-from server_fakes import FakeTarget, running_console
+from server_fakes import BOTH_STORES, FakeTarget, running_console
 
 from controllers.experiments import AttemptStart
 from controllers.metrics_tables import table1_row
@@ -67,6 +72,7 @@ def test_dashboard_is_served_from_the_static_folder(tmp_path):
         assert r.status_code == 200 and "trials" in r.text
 
 
+@BOTH_STORES
 def test_collect_train_list_and_show(ready):
     console, dataset_id, model_id = ready
     client = console.client
@@ -87,6 +93,7 @@ def test_collect_train_list_and_show(ready):
     assert controllers["nnkm"]["active_model_id"] is None
 
 
+@BOTH_STORES
 def test_missing_things_are_404_with_a_reason(console_app):
     client = console_app.client
     for url in ("datasets/9", "models/9", "jobs/9", "trials/9", "trials/9/samples.csv"):
@@ -97,6 +104,7 @@ def test_missing_things_are_404_with_a_reason(console_app):
     assert r.status_code == 404 and "dataset" in r.json()["detail"]
 
 
+@BOTH_STORES
 def test_import_csv_and_its_errors(ready, tmp_path):
     console, dataset_id, _ = ready
     registry = console.state.registry
@@ -115,6 +123,7 @@ def test_import_csv_and_its_errors(ready, tmp_path):
     assert empty.status_code == 422 and "empty" in empty.json()["detail"]
 
 
+@BOTH_STORES
 def test_activate_and_delete_models(ready):
     console, dataset_id, first = ready
     second = console.train(dataset_id, activate=False)
@@ -131,6 +140,7 @@ def test_activate_and_delete_models(ready):
     assert client.delete(f"{API}/models/{first}").status_code == 404
 
 
+@BOTH_STORES
 def test_a_trial_end_to_end_is_stored_with_its_samples(ready):
     console, _, model_id = ready
     job = run_trial(console, imaging_budget=1)
@@ -156,6 +166,7 @@ def test_a_trial_end_to_end_is_stored_with_its_samples(ready):
     assert console.state.last_trial_result().trial_id == trial_id
 
 
+@BOTH_STORES
 def test_trial_filters_paging_and_export(ready):
     console, _, model_id = ready
     for _ in range(3):
@@ -177,6 +188,7 @@ def test_trial_filters_paging_and_export(ready):
     assert client.get(f"{API}/trials", params={"limit": 0}).status_code == 422
 
 
+@BOTH_STORES
 def test_trials_sort_by_a_field_with_nulls_last_across_pages_and_in_the_export(ready):
     console, _, _ = ready
     centre = inside(console)
@@ -253,6 +265,7 @@ def test_stage_offset_moves_the_workspace(ready):
     run_trial(console, target=shifted, stage_offset_mm=20.0)
 
 
+@BOTH_STORES
 def test_unknown_model_and_wrong_kind(ready):
     console, _, model_id = ready
     r = console.post(f"{API}/jobs", json={"target": inside(console), "controller": "ssm",
@@ -265,6 +278,7 @@ def test_unknown_model_and_wrong_kind(ready):
     assert r.status_code == 404 and "no active pcc model" in r.json()["detail"]
 
 
+@BOTH_STORES
 def test_a_failure_inside_the_controller_fails_the_job_with_its_reason(ready):
     console, _, _ = ready
     target = {**inside(console), "theta_deg": 85.0}  # the fake runner cannot turn that far
@@ -275,6 +289,7 @@ def test_a_failure_inside_the_controller_fails_the_job_with_its_reason(ready):
     assert trial["status"] == "failed" and "heading" in trial["error"]
 
 
+@BOTH_STORES
 def test_summary_tables_match_the_shared_aggregates(ready):
     console, _, _ = ready
     errors = [run_trial(console)["result"]["position_error_mm"] for _ in range(2)]
@@ -306,7 +321,9 @@ class FakeAttempt:
     extra: dict = field(default_factory=dict)
 
 
-def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp_path):
+@BOTH_STORES
+def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp_path,
+                                                                            database_url):
     calls = []
     # After each sample: (trial, its status, its samples in the store, the scene's plan path).
     stored: list[tuple[int, str, int, int]] = []
@@ -347,7 +364,8 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp
 
     experiments = {"exp1": ExperimentSpec(("x_mm", "y_mm"), 2, fake_exp1),
                    "exp2": ExperimentSpec(("x_mm", "y_mm", "theta_deg"), 1, failing_exp2)}
-    with running_console(tmp_path, experiments=experiments) as console:
+    with running_console(tmp_path, experiments=experiments,
+                         database_url=database_url) as console:
         dataset_id = console.collect()
         console.train(dataset_id)  # full pose: not for Exp 1
         r = console.post(f"{API}/experiments", json={"experiment": "exp1",
@@ -398,12 +416,14 @@ def test_stream_sends_state_and_job_events(ready):
     assert console.client.get(f"{API}/stream", params={"max_events": 0}).status_code == 422
 
 
-def test_restart_marks_what_a_crash_left_open_interrupted_and_keeps_its_samples(tmp_path):
+@BOTH_STORES
+def test_restart_marks_what_a_crash_left_open_interrupted_and_keeps_its_samples(tmp_path,
+                                                                              database_url):
     """What a kill -9 leaves behind: a running job with a running trial and its samples,
     and a queued job. The next start marks them interrupted; nothing recorded is lost."""
     from server.db import jobs as job_store
 
-    with running_console(tmp_path) as console:
+    with running_console(tmp_path, database_url=database_url) as console:
         dataset_id = console.collect()
         with console.state.db.session() as s:
             running = job_store.create_job(s, "trial", {"model_id": None}, "ghost").id
@@ -414,7 +434,7 @@ def test_restart_marks_what_a_crash_left_open_interrupted_and_keeps_its_samples(
                 imaging_budget=0, stage_offset_mm=0.0, steps=4, software_version="0",
                 operator="ghost", provenance={}).id
             trial_store.add_sample(s, trial, 0, time_s=0.0, phase="initial", commanded_kpa=[])
-    with running_console(tmp_path) as console:
+    with running_console(tmp_path, database_url=database_url) as console:
         client = console.client
         assert [d["id"] for d in client.get(f"{API}/datasets").json()] == [dataset_id]
         jobs = {j: client.get(f"{API}/jobs/{j}").json() for j in (running, queued)}

@@ -1,11 +1,15 @@
-"""Queueing, cancel and the e-stop latch, with a trial held mid-way on the fake rig."""
+"""Queueing, cancel and the e-stop latch, with a trial held mid-way on the fake rig.
+
+Cancel, the e-stop's bookkeeping, reserved names, the model in use and shutdown write job
+rows from several threads: they run on SQLite and on PostgreSQL (BOTH_STORES).
+"""
 
 from __future__ import annotations
 
 import threading
 
 import pytest
-from server_fakes import FakeToolkit, running_console
+from server_fakes import BOTH_STORES, FakeToolkit, running_console
 
 API = "/api/v1"
 
@@ -35,6 +39,7 @@ def test_a_full_queue_answers_busy(held):
     held.fakes.hold.set()
 
 
+@BOTH_STORES
 def test_cancel_queued_and_running_jobs(held):
     running = held.start_held()
     queued = held.submit()
@@ -54,6 +59,7 @@ def test_cancel_queued_and_running_jobs(held):
     assert len(commands) == 63 + 1  # collection: 2 x (rest + 30 steps) + end; step 1 only
 
 
+@BOTH_STORES
 def test_estop_vents_cancels_and_latches_until_reset(held):
     running = held.start_held()
     queued = held.submit()
@@ -108,6 +114,7 @@ def test_scene_backend_shares_the_queue_and_the_latch(held):
     assert not state.latest_state().estop_latched
 
 
+@BOTH_STORES
 def test_deleting_a_model_a_queued_job_needs_is_refused(held):
     held.start_held()
     held.submit()
@@ -116,6 +123,7 @@ def test_deleting_a_model_a_queued_job_needs_is_refused(held):
     held.fakes.hold.set()
 
 
+@BOTH_STORES
 def test_queued_jobs_reserve_their_names(held):
     held.start_held()
     first, second = (held.post(f"{API}/datasets/collect", json={"trial_sizes": [10]})
@@ -130,15 +138,16 @@ def test_queued_jobs_reserve_their_names(held):
         assert held.wait_job(r.json()["id"])["state"] == "succeeded"
 
 
-def test_shutdown_cancels_the_running_job_and_drops_the_queue(tmp_path):
+@BOTH_STORES
+def test_shutdown_cancels_the_running_job_and_drops_the_queue(tmp_path, database_url):
     fakes = FakeToolkit()
-    with running_console(tmp_path, fakes=fakes) as console:
+    with running_console(tmp_path, fakes=fakes, database_url=database_url) as console:
         console.train(console.collect())
         fakes.hold = threading.Event()
         fakes.hold_at = 2
         running, queued = console.start_held(), console.submit()
     assert console.session.closed
-    with running_console(tmp_path) as console:
+    with running_console(tmp_path, database_url=database_url) as console:
         jobs = {j: console.client.get(f"{API}/jobs/{j}").json() for j in (running, queued)}
         assert jobs[running]["state"] == "cancelled" and jobs[queued]["state"] == "cancelled"
         assert "shutting down" in jobs[queued]["error"]
