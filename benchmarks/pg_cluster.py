@@ -12,6 +12,7 @@ user owns. The cluster trusts loopback connections and skips fsync: it holds tes
 from __future__ import annotations
 
 import atexit
+import contextlib
 import itertools
 import os
 import pwd
@@ -148,11 +149,10 @@ class PostgresCluster:
         """Stop the server (immediately: the data is thrown away) and remove the directory."""
         if not self.root.exists():
             return
+        # A server that does not stop is removed below all the same (it has lost its files).
         if (self.data / "postmaster.pid").exists():
-            try:
+            with contextlib.suppress(ClusterError, subprocess.TimeoutExpired):
                 self._run("pg_ctl", "-D", str(self.data), "-m", "immediate", "-w", "stop")
-            except (ClusterError, subprocess.TimeoutExpired):
-                pass  # removed below all the same; a server left behind has lost its files
         shutil.rmtree(self.root, ignore_errors=True)
 
     def __enter__(self) -> PostgresCluster:

@@ -105,7 +105,8 @@ class ConsoleState:
 
     def submit_collect(self, request: DatasetCollect, operator: str) -> int:
         taken = self._name_taken("collect", self.registry.dataset_name_taken)
-        name = request.name or self.registry.unique_name("collected", taken)
+        name = request.name or self.registry.unique_name(
+            self.registry.rig_scoped_name("collected"), taken)
         if taken(name):
             raise ConflictError(f"a dataset named {name!r} exists already")
         return self.worker.submit("collect", {**request.model_dump(mode="json"), "name": name},

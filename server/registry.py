@@ -20,7 +20,8 @@ import logging
 import math
 import shutil
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -171,6 +172,24 @@ class ModelRegistry:
                 "database must set CATHETER_ARTIFACT_DIR to the shared artifact folder")
         return folder
 
+    @staticmethod
+    @contextmanager
+    def _claimed(folder: Path) -> Iterator[Path]:
+        """`folder`, created now and removed again if storing into it fails. One that exists
+        is refused: on an artifact folder several consoles share, this mkdir (atomic, on
+        NFS too) settles a name two of them chose at once, before either writes a file."""
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            folder.mkdir()
+        except FileExistsError as e:
+            raise ConflictError(f"{folder.parent.name}/{folder.name} exists already in the "
+                                f"artifact folder {folder.parent.parent}") from e
+        try:
+            yield folder
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+
     def rig_scoped_name(self, name: str) -> str:
         """`name` on an embedded (SQLite) store; ``<rig_id>-<name>`` on a server store that
         several rigs may share, where names are unique across the rigs (the first start's
@@ -184,13 +203,16 @@ class ModelRegistry:
                     folder: Path | None = None) -> DatasetRow:
         """Store `dataset` (saved to its folder unless `folder` already holds it)."""
         self._refuse_taken_dataset(name)
-        if folder is None:
-            folder = dataset.save(self.datasets_dir / name)
-        return self._record_dataset(
-            name, folder, source, operator, to_json(dataset.manifest),
-            content_hash=dataset.content_hash(), n_samples=dataset.n_samples,
-            n_trials=len(dataset.trial_ids()), input_columns=list(dataset.input_columns),
-            state_columns=list(dataset.state_columns))
+        claim = (self._claimed(self.datasets_dir / name) if folder is None
+                 else nullcontext(folder))
+        with claim as target:
+            if folder is None:
+                dataset.save(target)
+            return self._record_dataset(
+                name, target, source, operator, to_json(dataset.manifest),
+                content_hash=dataset.content_hash(), n_samples=dataset.n_samples,
+                n_trials=len(dataset.trial_ids()), input_columns=list(dataset.input_columns),
+                state_columns=list(dataset.state_columns))
 
     def add_imported_dataset(self, staged: Path, name: str, operator: str) -> DatasetRow:
         """Move a dataset folder written elsewhere (server.dataset_import) into place as
@@ -262,19 +284,21 @@ class ModelRegistry:
         with self.db.session() as s:
             if catalog.model_name_taken(s, name):
                 raise ConflictError(f"a model named {name!r} exists already")
-        if folder is None:
-            folder = Path(self._save_model(model, self.models_dir / name))
-        manifest = to_json(model.manifest)
-        with self.db.session() as s:
-            row = catalog.add_model(
-                s, name=name, kind=kind, dataset_id=dataset_id, path=self.stored_path(folder),
-                model_hash=directory_hash(folder), seed=seed, preset=preset,
-                state_columns=list(manifest.get("state_columns", [])), metrics=metrics,
-                manifest=manifest, is_active=False, software_version=software_version(),
-                operator=operator,
-            )
-            if activate:
-                row = catalog.activate_model(s, row.id)
+        claim = self._claimed(self.models_dir / name) if folder is None else nullcontext(folder)
+        with claim as target:
+            if folder is None:
+                target = Path(self._save_model(model, target))
+            manifest = to_json(model.manifest)
+            with self.db.session() as s:
+                row = catalog.add_model(
+                    s, name=name, kind=kind, dataset_id=dataset_id,
+                    path=self.stored_path(target), model_hash=directory_hash(target), seed=seed,
+                    preset=preset, state_columns=list(manifest.get("state_columns", [])),
+                    metrics=metrics, manifest=manifest, is_active=False,
+                    software_version=software_version(), operator=operator,
+                )
+                if activate:
+                    row = catalog.activate_model(s, row.id)
         with self._lock:
             self._models[row.id] = model
         return row

@@ -129,10 +129,11 @@ def test_queued_jobs_reserve_their_names(held):
     first, second = (held.post(f"{API}/datasets/collect", json={"trial_sizes": [10]})
                      for _ in range(2))
     names = [r.json()["params"]["name"] for r in (first, second)]
-    assert names == ["collected-2", "collected-3"]  # "collected" is stored already
+    base = held.state.registry.rig_scoped_name("collected")  # the rig's on a server store
+    assert names == [f"{base}-2", f"{base}-3"]  # "collected" is stored already
     again = held.post(f"{API}/datasets/collect", json={"trial_sizes": [10],
-                                                       "name": "collected-2"})
-    assert again.status_code == 409 and "collected-2" in again.json()["detail"]
+                                                       "name": f"{base}-2"})
+    assert again.status_code == 409 and f"{base}-2" in again.json()["detail"]
     held.fakes.hold.set()
     for r in (first, second):
         assert held.wait_job(r.json()["id"])["state"] == "succeeded"

@@ -17,6 +17,7 @@ from server.db import catalog
 from server.db import jobs as job_store
 from server.db import trials as trial_store
 from server.db.engine import Database
+from server.errors import ConflictError
 
 API = "/api/v1"
 RIGS = ("rig-a", "rig-b")
@@ -170,3 +171,30 @@ def test_each_rig_bootstraps_from_its_own_datasets_and_models(tmp_path, database
     with consoles(tmp_path, database_url, fakes=fakes, bootstrap="small") as rigs:
         assert len(rigs["rig-a"].client.get(f"{API}/models").json()) == 10
     assert [len(f.trained) for f in fakes.values()] == [5, 5]  # a restart trains nothing
+
+
+@BOTH_STORES
+def test_a_name_two_consoles_chose_at_once_goes_to_one_of_them(tmp_path, database_url,
+                                                               monkeypatch):
+    """Both consoles checked the name before either stored it: the artifact folder's mkdir
+    decides, the loser writes nothing, and a folder whose record fails is removed."""
+    from hardware.dataset import Dataset
+
+    with consoles(tmp_path, shared_url(tmp_path, database_url)) as rigs:
+        a, b = (rigs[rig].state.registry for rig in RIGS)
+        dataset = a.load_dataset(rigs["rig-a"].collect(name="lab-run"))
+        monkeypatch.setattr(b, "_refuse_taken_dataset", lambda name: None)
+        with pytest.raises(ConflictError, match="datasets/lab-run exists already"):
+            b.add_dataset(dataset.select_trials(dataset.trial_ids()[:1]), "lab-run", "collected",
+                          "op")
+        kept = a.list_datasets()
+        assert [(d.name, d.rig_id) for d in kept] == [("lab-run", "rig-a")]
+        assert Dataset.load(a.artifact_path(kept[0])).content_hash() == kept[0].content_hash
+
+        def failing_record(*_args, **_kwargs):
+            raise ConflictError("the store refused it")
+
+        monkeypatch.setattr(b, "_record_dataset", failing_record)
+        with pytest.raises(ConflictError, match="refused"):
+            b.add_dataset(dataset, "never-stored", "collected", "op")
+        assert not (b.datasets_dir / "never-stored").exists()
