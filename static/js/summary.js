@@ -2,7 +2,7 @@
 // compute them
 // (the same numbers the experiment reports print); this page only formats them.
 
-import { el, fmt, getJson, linkConsole, showError } from "./api.js";
+import { el, fmt, getJson, itemsOf, linkConsole, showError } from "./api.js";
 
 const TABLE1 = [["n_trials", 0], ["avg_mm", 2], ["std_mm", 2], ["max_mm", 2],
   ["acc_1_5_pct", 1], ["acc_3_5_pct", 1]];
@@ -21,17 +21,41 @@ function fill(id, rows, columns) {
     columns.map(([key, digits]) => el("td", { class: "num" }, fmt(r[key], digits))))));
 }
 
-async function main() {
-  linkConsole();
+const rigSelect = document.querySelector("#filters select[name=rig]");
+
+// Rigs are different catheters: their trials can be summarised apart (?rig= in the URL).
+async function fillRigs() {
   try {
-    const [table1, table2] = await Promise.all([getJson("summary/table1"),
-      getJson("summary/table2")]);
+    for (const r of itemsOf(await getJson("rigs"))) {
+      const label = r.this_console ? `${r.rig_id} (this console)` : r.rig_id;
+      rigSelect.append(el("option", { value: r.rig_id }, label));
+    }
+  } catch (_) {
+    // No rig list: the tables still show every rig's trials.
+  }
+  rigSelect.value = new URLSearchParams(window.location.search).get("rig") || "";
+}
+
+async function load() {
+  const rig = rigSelect.value;
+  window.history.replaceState(null, "", rig ? `?rig=${encodeURIComponent(rig)}`
+    : window.location.pathname);
+  try {
+    const [table1, table2] = await Promise.all([getJson("summary/table1", { rig }),
+      getJson("summary/table2", { rig })]);
     fill("table1", table1, TABLE1);
     fill("table2", table2, TABLE2);
     document.body.dataset.ready = "true";
   } catch (error) {
     showError(document.getElementById("message"), error);
   }
+}
+
+async function main() {
+  linkConsole();
+  await fillRigs();
+  rigSelect.addEventListener("change", load);
+  await load();
 }
 
 main();

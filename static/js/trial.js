@@ -20,6 +20,7 @@ function pointsOf(samples, key) {
 function facts(trial) {
   const rows = [
     ["Status", statusBadge(trial.status)],
+    ["Rig", trial.rig_id],
     ["Controller", trial.controller],
     ["Model", trial.model_id === null ? "\u2013" : `#${trial.model_id}`],
     ["Experiment", trial.experiment || "\u2013"],

@@ -6,7 +6,7 @@ import {
   statusBadge,
 } from "./api.js";
 
-const FILTERS = ["controller", "model_id", "status", "experiment", "since", "until"];
+const FILTERS = ["rig", "controller", "model_id", "status", "experiment", "since", "until"];
 const DEFAULT_SORT = "-id";
 const form = document.getElementById("filters");
 const tbody = document.querySelector("#trials tbody");
@@ -55,7 +55,15 @@ function fillForm() {
 async function fillChoices() {
   const status = form.elements.status;
   for (const s of STATUSES) status.append(el("option", { value: s }, s));
-  const [controllers, models] = await Promise.allSettled([getJson("controllers"), getJson("models")]);
+  const [controllers, models, rigs] = await Promise.allSettled(
+    [getJson("controllers"), getJson("models"), getJson("rigs")]);
+  if (rigs.status === "fulfilled") {
+    // Every rig that wrote to the store; this console's own is marked.
+    for (const r of itemsOf(rigs.value)) {
+      const label = r.this_console ? `${r.rig_id} (this console)` : r.rig_id;
+      form.elements.rig.append(el("option", { value: r.rig_id }, label));
+    }
+  }
   if (controllers.status === "fulfilled") {
     for (const c of itemsOf(controllers.value)) {
       form.elements.controller.append(el("option", { value: c.name }, c.name));
@@ -95,6 +103,7 @@ function row(trial) {
   return el("tr", { "data-trial-id": trial.id },
     el("td", {}, el("a", { href: link }, `#${trial.id}`)),
     el("td", {}, fmtTime(trial.started_at)),
+    el("td", {}, trial.rig_id),
     el("td", {}, trial.experiment || "\u2013"),
     el("td", {}, trial.controller),
     el("td", {}, trial.model_id === null ? "\u2013" : `#${trial.model_id}`),
@@ -118,7 +127,7 @@ async function load() {
     const total = page.total ?? items.length;
     tbody.replaceChildren(...items.map(row));
     if (!items.length) {
-      tbody.append(el("tr", {}, el("td", { colspan: 12, class: "empty" }, "No trials match.")));
+      tbody.append(el("tr", {}, el("td", { colspan: 13, class: "empty" }, "No trials match.")));
     }
     const pages = Math.max(1, Math.ceil(total / view.limit));
     const current = Math.floor(view.offset / view.limit) + 1;

@@ -29,6 +29,7 @@ from server.api.schemas import (
     TrialDetail,
     TrialPublic,
 )
+from server.api.schemas.rigs import RigPublic
 from server.db.trials import SORTABLE_FIELDS
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
@@ -52,13 +53,15 @@ def _sample(seq: int, target: tuple[float, float], start: tuple[float, float]) -
 
 
 def make_trial(trial_id: int, controller: str, status: str, experiment: str | None,
-               error_mm: float | None, started_at: datetime, n_samples: int = 12) -> dict:
+               error_mm: float | None, started_at: datetime, n_samples: int = 12,
+               rig: str = "rig-a") -> dict:
     target = (70.0 + trial_id, -10.0 + 2.0 * trial_id)
     start = (80.0, 0.0)
     samples = [_sample(k, target, start) for k in range(n_samples)]
     final = samples[-1]["measured_pose"] if status == "succeeded" else None
     trial = {
-        "id": trial_id, "job_id": trial_id, "experiment": experiment, "controller": controller,
+        "id": trial_id, "job_id": trial_id, "rig_id": rig, "experiment": experiment,
+        "controller": controller,
         "model_id": 1 if controller == "nnkm" else 5, "model_hash": "ab" * 32, "status": status,
         "target": {"x_mm": target[0], "y_mm": target[1], "theta_deg": 10.0},
         "imaging_budget": 0, "stage_offset_mm": 0.0, "steps": n_samples,
@@ -84,9 +87,9 @@ class DashboardApi:
     scene_url: str | None = "http://127.0.0.1:8080/"
 
     def add_trial(self, controller: str, status: str, experiment: str | None,
-                  error_mm: float | None, started_at: datetime) -> dict:
+                  error_mm: float | None, started_at: datetime, rig: str = "rig-a") -> dict:
         trial = make_trial(len(self.trials) + 1, controller, status, experiment, error_mm,
-                           started_at)
+                           started_at, rig=rig)
         self.trials.append(trial)
         return trial
 
@@ -101,6 +104,8 @@ def build_app(api: DashboardApi) -> FastAPI:
         for name in ("controller", "status", "experiment"):
             if q.get(name):
                 rows = [r for r in rows if r[name] == q[name]]
+        if q.get("rig"):
+            rows = [r for r in rows if r["rig_id"] == q["rig"]]
         if q.get("model_id"):
             rows = [r for r in rows if r["model_id"] == int(q["model_id"])]
         if q.get("since"):
@@ -153,7 +158,8 @@ def build_app(api: DashboardApi) -> FastAPI:
         return to_csv([find(trial_id)])
 
     @app.get("/api/v1/summary/table1")
-    def table1() -> list[dict]:
+    def table1(request: Request) -> list[dict]:
+        api.queries.append({"summary": "table1", **request.query_params})
         return [Table1Row(controller="nnkm", n_trials=3, avg_mm=1.234, std_mm=0.5, max_mm=2.0,
                           acc_1_5_pct=66.7, acc_3_5_pct=100.0).model_dump()]
 
@@ -166,7 +172,8 @@ def build_app(api: DashboardApi) -> FastAPI:
     @app.get("/api/v1/health")
     def health() -> dict:
         return HealthPublic(
-            version="0.1.0", backend="simulated", connected=True, estop_latched=False,
+            version="0.1.0", backend="simulated", rig_id="rig-a", connected=True,
+            estop_latched=False,
             pressures_kpa=[0.0, 0.0], stage_mm=0.0, last_pose=None, rig_time_s=0.0,
             active_job_id=None, queued_jobs=0, token_required=False, scene_url=api.scene_url,
         ).model_dump(mode="json")
@@ -177,6 +184,13 @@ def build_app(api: DashboardApi) -> FastAPI:
             ControllerPublic(name=n, model_kind=k, description=n, active_model_id=None)
             .model_dump() for n, k in (("nnkm", "nink"), ("pcc", "pcc"))
         ]
+
+    @app.get("/api/v1/rigs")
+    def rigs() -> list[dict]:
+        seen = sorted({r["rig_id"] for r in api.trials} | {"rig-a"})
+        return [RigPublic(rig_id=rig, this_console=rig == "rig-a", jobs=0,
+                          trials=sum(r["rig_id"] == rig for r in api.trials)).model_dump()
+                for rig in seen]
 
     @app.get("/api/v1/models")
     def models() -> dict:

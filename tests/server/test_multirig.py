@@ -60,6 +60,9 @@ def test_each_rig_stamps_its_rows_and_the_lists_filter_by_rig(tmp_path, database
             jobs = a.get(f"{API}/jobs", params={"rig": rig}).json()
             assert jobs["total"] == 3 and {j["rig_id"] for j in jobs["items"]} == {rig}
         assert a.get(f"{API}/trials").json()["total"] == 2  # unfiltered: every rig's
+        for rig in RIGS:  # the summary of one rig's trials (rigs are different catheters)
+            table = a.get(f"{API}/summary/table1", params={"experiment": "", "rig": rig}).json()
+            assert [(row["controller"], row["n_trials"]) for row in table] == [("ssm", 1)]
         assert a.get(f"{API}/trials", params={"rig": "rig-c"}).json()["total"] == 0
         assert a.get(f"{API}/trials", params={"rig": "no/such"}).status_code == 422
         exported = a.get(f"{API}/trials/export.csv", params={"rig": "rig-b"}).text
