@@ -33,7 +33,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +75,7 @@ QUICK = LoadMix(readers=6, streams=4, posters=2, duration_s=8.0, trial_steps=6,
 
 @dataclass
 class Report:
+    rigs: tuple[str, ...] = RIGS
     requests: int = 0
     errors: list[str] = field(default_factory=list)
     latencies_ms: list[float] = field(default_factory=list)
@@ -94,7 +95,7 @@ class Report:
         per_rig = ", ".join(f"{rig}: {self.jobs.get(rig, 0)} jobs, warm-up included "
                             f"({self.refused[rig]} load targets refused by the model), "
                             f"{self.trials.get(rig, 0)} trials, {self.samples.get(rig, 0)} "
-                            "samples" for rig in RIGS)
+                            "samples" for rig in self.rigs)
         return [
             f"requests {self.requests}, errors {len(self.errors)}"
             + (f" (first: {self.errors[0]})" if self.errors else ""),
@@ -362,7 +363,7 @@ async def drive(consoles: list[ConsoleProcess], mix: LoadMix, database_url: str,
     limits = httpx.Limits(max_connections=mix.readers + mix.streams + mix.posters + 8)
     clients = {c.rig: httpx.AsyncClient(base_url=c.url, timeout=60.0, limits=limits)
                for c in consoles}
-    report = Report()
+    report = Report(rigs=tuple(c.rig for c in consoles))
     clock = time.perf_counter()
 
     def phase(name: str) -> None:
@@ -447,7 +448,7 @@ def check_store(load: Load, database_url: str) -> None:
     by_rig: dict[str, list[TrialRow]] = defaultdict(list)
     for trial in trials:
         by_rig[trial.rig_id].append(trial)
-    for rig in RIGS:
+    for rig in report.rigs:
         loaded = set(load.accepted.get(rig, []))
         accepted = loaded | set(load.warmup.get(rig, []))
         mine = [t for t in by_rig.get(rig, []) if t.job_id is not None]
@@ -464,7 +465,7 @@ def check_store(load: Load, database_url: str) -> None:
         for trial in mine:
             report.problems.extend(_trial_problems(trial, samples[trial.id],
                                                    load.targets.get(trial.job_id)))
-    strangers = set(by_rig) - set(RIGS)
+    strangers = set(by_rig) - set(report.rigs)
     if strangers:
         report.problems.append(f"trials of unknown rigs: {sorted(strangers)}")
 
@@ -517,17 +518,21 @@ def check_streams(load: Load) -> None:
 
 
 # --------------------------------------------------------------------- the run
-def run(mix: LoadMix, database_url: str | None = None) -> Report:
-    """Start the two consoles on `database_url` (else a throwaway cluster), load, check."""
+def run(mix: LoadMix, database_url: str | None = None, rigs: tuple[str, ...] = RIGS,
+        sqlite: bool = False) -> Report:
+    """Start a console per rig on `database_url` (else a throwaway PostgreSQL cluster, or
+    with `sqlite` the embedded store), load, check."""
     with tempfile.TemporaryDirectory(prefix="bench-multirig-") as tmp, \
             contextlib.ExitStack() as stack:
         root = Path(tmp)
-        if database_url is None:
+        if sqlite:
+            database_url = f"sqlite:///{root / 'console.db'}"
+        elif database_url is None:
             cluster = stack.enter_context(PostgresCluster.start())
             database_url = cluster.create_database("multirig")
         artifact_dir = root / "shared-artifacts"
         consoles = [start_console(rig, seed, database_url, artifact_dir, root, mix)
-                    for seed, rig in enumerate(RIGS, 1)]
+                    for seed, rig in enumerate(rigs, 1)]
         try:
             load = asyncio.run(drive(consoles, mix, database_url, artifact_dir))
         except BaseException:
@@ -547,23 +552,44 @@ def run(mix: LoadMix, database_url: str | None = None) -> Report:
         return load.report
 
 
+def one_consoles_share(mix: LoadMix) -> LoadMix:
+    """Half the clients: what each of the two consoles gets."""
+    return replace(mix, readers=mix.readers // 2, streams=mix.streams // 2,
+                   posters=max(1, mix.posters // 2))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="the test's small mix")
     parser.add_argument("--database-url", default=None,
                         help="an empty PostgreSQL database (default: a throwaway cluster)")
     parser.add_argument("--duration-s", type=float, default=None)
+    parser.add_argument("--no-baseline", action="store_true",
+                        help="skip the baseline: one console on SQLite with half the clients")
     args = parser.parse_args(argv or [])
     mix = QUICK if args.quick else FULL
     if args.duration_s is not None:
-        mix = LoadMix(**{**mix.__dict__, "duration_s": args.duration_s})
-    print(f"two consoles, {mix.readers} readers, {mix.streams} SSE streams, {mix.posters} "
-          f"posters, {mix.duration_s:.0f} s, {mix.trial_steps} steps per trial")
-    started = time.perf_counter()
-    report = run(mix, args.database_url)
-    print("\n".join(report.lines()))
-    print(f"wall time {time.perf_counter() - started:.0f} s (setup and checks included)")
-    if report.errors or report.problems:
+        mix = replace(mix, duration_s=args.duration_s)
+    runs = [("two consoles, one PostgreSQL store", mix, {"database_url": args.database_url})]
+    if not args.no_baseline:
+        runs.append(("baseline: one console, SQLite, half the clients",
+                     one_consoles_share(mix), {"rigs": RIGS[:1], "sqlite": True}))
+    reports = []
+    for title, run_mix, options in runs:
+        print(f"== {title}: {run_mix.readers} readers, {run_mix.streams} SSE streams, "
+              f"{run_mix.posters} posters, {run_mix.duration_s:.0f} s, {run_mix.trial_steps} "
+              "steps per trial")
+        started = time.perf_counter()
+        reports.append(run(run_mix, **options))
+        print("\n".join(reports[-1].lines()))
+        print(f"wall time {time.perf_counter() - started:.0f} s (setup and checks included)")
+    if len(reports) == 2:
+        shared, alone = reports
+        p50, p99 = (shared.percentile_ms(q) / alone.percentile_ms(q) for q in (50, 99))
+        per_console = sum(shared.trials.values()) / len(shared.rigs)
+        print(f"ratio shared / baseline: p50 {p50:.2f}, p99 {p99:.2f}, trials per console "
+              f"{per_console / max(1, sum(alone.trials.values())):.2f}")
+    if any(r.errors or r.problems for r in reports):
         sys.exit(1)
 
 
