@@ -393,7 +393,7 @@ class ModelRegistry:
                 return self._workspaces[dataset_id]
         try:
             workspace = Workspace.from_dataset(self.load_dataset(dataset_id))
-        except (NotFoundError, ConfigError, OSError, ValueError) as e:
+        except (NotFoundError, UnavailableError, ConfigError, OSError, ValueError) as e:
             log.warning("no workspace for dataset %s: %s", dataset_id, e)
             workspace = None
         with self._lock:

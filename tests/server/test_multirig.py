@@ -201,3 +201,22 @@ def test_a_name_two_consoles_chose_at_once_goes_to_one_of_them(tmp_path, databas
         with pytest.raises(ConflictError, match="refused"):
             b.add_dataset(dataset, "never-stored", "collected", "op")
         assert not (b.datasets_dir / "never-stored").exists()
+
+
+@BOTH_STORES
+def test_a_console_without_the_shared_artifact_folder_says_which_setting(tmp_path,
+                                                                        database_url):
+    url = shared_url(tmp_path, database_url)
+    with running_console(tmp_path / "rig-a", database_url=url, rig_id="rig-a",
+                         artifact_dir=tmp_path / "shared-artifacts") as a:
+        dataset_id, model_id = prepared(a)
+    with running_console(tmp_path / "rig-b", database_url=url, rig_id="rig-b",
+                         artifact_dir=tmp_path / "not-the-shared-one") as b:
+        r = b.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": "ssm"})
+        job = b.wait_job(r.json()["id"])
+        assert job["state"] == "failed" and "CATHETER_ARTIFACT_DIR" in job["error"]
+        assert "rig 'rig-a'" in job["error"]
+        r = b.post(f"{API}/jobs", json={"target": {"x_mm": 60.0, "y_mm": 0.0},
+                                        "controller": "ssm", "model_id": model_id})
+        job = b.wait_job(r.json()["id"])
+        assert job["state"] == "failed" and "CATHETER_ARTIFACT_DIR" in job["error"]
