@@ -220,3 +220,20 @@ def test_a_console_without_the_shared_artifact_folder_says_which_setting(tmp_pat
                                         "controller": "ssm", "model_id": model_id})
         job = b.wait_job(r.json()["id"])
         assert job["state"] == "failed" and "CATHETER_ARTIFACT_DIR" in job["error"]
+
+
+def test_the_rig_id_setting_and_its_default(monkeypatch):
+    import re
+
+    from hardware.errors import ConfigError
+    from server.settings import RIG_ID_PATTERN, default_rig_id, load_settings
+
+    monkeypatch.setattr("socket.gethostname", lambda: "Lab PC #3 (north)" + "x" * 80)
+    rig = default_rig_id("serial")
+    assert re.fullmatch(RIG_ID_PATTERN, rig) and rig.endswith("-serial") and len(rig) <= 64
+    assert rig.startswith("Lab-PC-3-north-x")
+    assert load_settings(hardware_backend="simulated").resolved_rig_id.endswith("-simulated")
+    assert load_settings(rig_id="rig-north").resolved_rig_id == "rig-north"
+    for bad in ("rig north", "../rig", "", "r" * 65):
+        with pytest.raises(ConfigError, match="rig_id"):
+            load_settings(rig_id=bad)
