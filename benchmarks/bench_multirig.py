@@ -33,6 +33,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -534,7 +535,11 @@ def run(mix: LoadMix, database_url: str | None = None, rigs: tuple[str, ...] = R
         consoles = [start_console(rig, seed, database_url, artifact_dir, root, mix)
                     for seed, rig in enumerate(rigs, 1)]
         try:
-            load = asyncio.run(drive(consoles, mix, database_url, artifact_dir))
+            # A loop of its own, in a thread of its own: the caller may run one already
+            # (pytest with playwright's sync API does).
+            with ThreadPoolExecutor(1) as loop_thread:
+                load = loop_thread.submit(lambda: asyncio.run(
+                    drive(consoles, mix, database_url, artifact_dir))).result()
         except BaseException:
             stop_consoles(consoles)
             for console in consoles:
