@@ -9,11 +9,14 @@ the scene and the REST API share one validation path and one queue.
 
 from __future__ import annotations
 
+import gc
 import logging
+import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import ExitStack, asynccontextmanager
 from typing import Any
 
+import anyio.to_thread
 import numpy as np
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
@@ -22,10 +25,11 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 
 from controllers.control import METHOD_KINDS
-from hardware.errors import ConfigError
+from hardware.errors import CameraUnavailableError, ConfigError
 from hardware.pose import Pose
-from hardware.session import RigConfig, RigSession, open_session
+from hardware.session import RigConfig, open_session
 from hardware.version import software_version
+from server.admission import AdmissionMiddleware
 from server.api.schemas import (
     DatasetCollect,
     ExperimentCreate,
@@ -41,7 +45,10 @@ from server.db import trials as trial_store
 from server.db.engine import Database
 from server.errors import ConflictError, UnavailableError
 from server.events import EventBus
+from server.exposure import ExposureMiddleware, ExposurePolicy
+from server.jobs import Toolkit, Worker
 from server.registry import ModelRegistry
+from server.rig import ConsoleRig
 from server.scene.backend import (
     ActiveJob,
     ModelChoice,
@@ -50,7 +57,6 @@ from server.scene.backend import (
     TrialOutcome,
 )
 from server.settings import Settings, get_settings
-from server.worker import Toolkit, Worker
 
 log = logging.getLogger(__name__)
 
@@ -59,13 +65,18 @@ DOCS_URL = "/api/docs"
 OPENAPI_URL = f"{API_PREFIX}/openapi.json"
 DASHBOARD_PATH = "/dashboard"
 
-RigOpener = Callable[[RigConfig], RigSession]
+RigOpener = Callable[[RigConfig], ConsoleRig]
+
+
+def open_console_rig(config: RigConfig) -> ConsoleRig:
+    """The app's rig: ``hardware.session.open_session`` (the simulated bench by default)."""
+    return open_session(config)
 
 
 class ConsoleState:
     """The console's parts and the operations the API and the scene share (thread-safe)."""
 
-    def __init__(self, settings: Settings, db: Database, session: RigSession,
+    def __init__(self, settings: Settings, db: Database, session: ConsoleRig,
                  registry: ModelRegistry, worker: Worker, bus: EventBus) -> None:
         self.settings = settings
         self.db = db
@@ -77,8 +88,16 @@ class ConsoleState:
         self._last_outcome: TrialOutcome | None = None
 
     # ----------------------------------------------------------------- submissions
+    def _need_camera(self, job: str) -> None:
+        """Refuse at once, by name, a job that needs the tip pose on a rig without camera."""
+        if not self.session.has_camera:
+            raise CameraUnavailableError(
+                f"this rig has no camera ({self.settings.hardware_backend} backend without "
+                f"CATHETER_CAMERA_SOURCE): {job} needs the tip pose from camera images")
+
     def submit_trial(self, request: JobCreate, operator: str) -> int:
-        """Check the model and the target now (clear 4xx), then queue the trial."""
+        """Check the camera, the model and the target now (clear 4xx), then queue the trial."""
+        self._need_camera("a trial")
         row = self.registry.resolve(request.controller, request.model_id)
         stage_mm = self.worker.snapshot.get().stage_mm + request.stage_offset_mm
         self.registry.check_reachable(row, request.target.x_mm, request.target.y_mm, stage_mm)
@@ -94,8 +113,10 @@ class ConsoleState:
         return lambda name: name in pending or stored(name)
 
     def submit_collect(self, request: DatasetCollect, operator: str) -> int:
+        self._need_camera("a collection")
         taken = self._name_taken("collect", self.registry.dataset_name_taken)
-        name = request.name or self.registry.unique_name("collected", taken)
+        name = request.name or self.registry.unique_name(
+            self.registry.rig_scoped_name("collected"), taken)
         if taken(name):
             raise ConflictError(f"a dataset named {name!r} exists already")
         return self.worker.submit("collect", {**request.model_dump(mode="json"), "name": name},
@@ -113,7 +134,9 @@ class ConsoleState:
                                   operator)
 
     def submit_experiment(self, request: ExperimentCreate, operator: str) -> int:
-        """Check the runner and every controller's model now, then queue the experiment."""
+        """Check the camera, the runner and every controller's model now, then queue the
+        experiment."""
+        self._need_camera("an experiment")
         spec = self.worker.toolkit.experiments.get(request.experiment)
         if spec is None:
             raise UnavailableError(
@@ -135,12 +158,19 @@ class ConsoleState:
 
     # ----------------------------------------------------------------- health
     def health(self) -> HealthPublic:
+        """From memory only (the worker's snapshot and latch): never waits for the rig, the
+        worker or the database, so the event loop may call it."""
         snap = self.worker.snapshot.get()
+        latch = self.worker.latch.state()
         active = self.worker.active
         return HealthPublic(
             version=software_version(), backend=self.settings.hardware_backend,
-            connected=snap.connected, estop_latched=self.worker.latched.is_set(),
-            pressures_kpa=list(snap.pressures_kpa), stage_mm=snap.stage_mm,
+            rig_id=self.db.rig_id,
+            connected=snap.connected, estop_latched=latch.latched,
+            latch_reason=latch.reason, latched_at=latch.latched_at,
+            pressures_kpa=list(snap.pressures_kpa), commanded_kpa=list(snap.commanded_kpa),
+            vented=snap.vented, sensor_faults=snap.sensor_faults, stage_mm=snap.stage_mm,
+            camera_available=snap.camera_available,
             last_pose=PosePublic.from_pose(snap.last_pose), rig_time_s=snap.time_s,
             active_job_id=None if active is None else active.job_id,
             queued_jobs=len(self.worker.queued_ids()),
@@ -165,6 +195,9 @@ class ConsoleState:
         self.worker.cancel(job_id)
 
     def estop(self) -> None:
+        """The scene's E-STOP: latches and sends the vent at once, without waiting for its
+        reply (the panel calls it on viser's event loop); a vent that fails is logged by
+        its thread, and the latch stays."""
         self.worker.estop()
 
     def reset_estop(self) -> None:
@@ -175,15 +208,17 @@ class ConsoleState:
 
     def list_models(self) -> list[ModelChoice]:
         return [ModelChoice(model_id=m.id, kind=m.kind, name=m.name, active=m.is_active)
-                for m in self.registry.list_models()]
+                for m in self.registry.list_models(rig=self.registry.rig_id)]
 
     def latest_state(self) -> SceneState:
         snap = self.worker.snapshot.get()
         workspace = self.registry.default_workspace()
+        latch = self.worker.latch.state()
         return SceneState(
             connected=snap.connected, pose=snap.last_pose, pressures_kpa=snap.pressures_kpa,
-            stage_mm=snap.stage_mm, estop_latched=self.worker.latched.is_set(),
-            backbone_mm=snap.backbone_mm,
+            stage_mm=snap.stage_mm, estop_latched=latch.latched, latch_reason=latch.reason,
+            commanded_kpa=snap.commanded_kpa, vented=snap.vented,
+            camera_available=snap.camera_available, backbone_mm=snap.backbone_mm,
             workspace_boundary_mm=None if workspace is None else workspace.polygon_mm,
             active_job=self._active_job(),
         )
@@ -234,18 +269,19 @@ class ConsoleState:
 def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
                   toolkit: Toolkit, progress: BootstrapProgress | None) -> ConsoleState:
     """Build every part in lifespan order; `stack` tears them down in reverse."""
-    db = Database.from_url(settings.resolved_database_url)
+    db = Database.from_url(settings.resolved_database_url, rig_id=settings.resolved_rig_id)
     stack.callback(db.dispose)
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id=db.rig_id)
     with db.session() as s:
-        stale = job_store.fail_unfinished(s, "the console stopped while the job was open")
+        stale = job_store.interrupt_unfinished(s)
     if stale:
-        log.warning("%d jobs left open by an earlier run were marked failed", stale)
+        log.warning("%d jobs left open by an earlier run were marked interrupted", stale)
 
     session = open_rig(settings.rig_config())
     stack.callback(session.close)
 
-    registry = ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model)
+    registry = ModelRegistry(db, settings.resolved_artifact_dir, toolkit.load_model,
+                             toolkit.save_model)
     bootstrap(settings, session, registry, toolkit, progress)
     registry.preload_active()
 
@@ -261,7 +297,9 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
         limits = session.limits
         state.scene = start_scene(state, SceneConfig(
             host=settings.viser_host, port=settings.viser_port,
-            stage_limits_mm=(limits.stage_min_mm, limits.stage_max_mm)))
+            stage_limits_mm=(limits.stage_min_mm, limits.stage_max_mm),
+            handshake_refusal=ExposurePolicy.from_settings(settings).handshake_refusal,
+            authorize=settings.token_matches if settings.token_required else None))
         stack.callback(state.scene.stop)
 
     worker.start()
@@ -269,7 +307,7 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     return state
 
 
-def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_session,
+def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_console_rig,
                toolkit: Toolkit | None = None,
                bootstrap_progress: BootstrapProgress | None = None,
                on_ready: Callable[[ConsoleState], None] | None = None) -> FastAPI:
@@ -283,9 +321,20 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # More threads add no throughput (they share the GIL) but each one delays the
+        # event loop, which answers the e-stop and the health check; a shorter switch
+        # interval bounds each wait of the loop's for the GIL.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         with ExitStack() as stack:
+            stack.callback(sys.setswitchinterval, sys.getswitchinterval())
+            sys.setswitchinterval(settings.gil_switch_interval_s)
             app.state.console = build_console(settings, stack, open_rig, toolkit,
                                               bootstrap_progress)
+            # What start-up built lives as long as the console: out of the collector's
+            # sight, a full collection (which stops every thread, the e-stop's too) scans
+            # only what came after, milliseconds instead of a tenth of a second.
+            gc.freeze()
+            stack.callback(gc.unfreeze)
             if on_ready is not None:
                 on_ready(app.state.console)
             yield
@@ -302,6 +351,12 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["GET", "POST", "DELETE"],
                            allow_headers=["Authorization", "Content-Type"])
+    estop_paths = frozenset({f"{API_PREFIX}/estop"})
+    app.add_middleware(AdmissionMiddleware, limit=settings.api_concurrency,
+                       exempt=estop_paths | {f"{API_PREFIX}/health"})
+    # Outermost: a foreign Host or a change from a foreign page never reaches the app.
+    app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),
+                       open_paths=estop_paths)
     if settings.static_dir.is_dir():
         app.mount(DASHBOARD_PATH, StaticFiles(directory=settings.static_dir, html=True),
                   name="dashboard")
@@ -309,7 +364,7 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
         log.warning("no dashboard: %s is not a folder", settings.static_dir)
 
     @app.get("/", include_in_schema=False)
-    def root() -> RedirectResponse:
+    async def root() -> RedirectResponse:
         return RedirectResponse(f"{DASHBOARD_PATH}/")
 
     return app

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import re
+import secrets
+import socket
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
@@ -20,11 +23,14 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from hardware.errors import ConfigError
 from hardware.limits import SafetyLimits
 from hardware.session import RigConfig
+from server.db.tables import RIG_ID_LENGTH
 
 ENV_FILE_VARIABLE = "CATHETER_ENV_FILE"
 MIN_TOKEN_LENGTH = 16
 LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain"})
 REPO_STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
+
+RIG_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
 
 BootstrapPreset = Literal["paper", "small", "off"]
 
@@ -40,10 +46,19 @@ class Settings(BaseSettings):
     database_url: str | None = Field(
         None, description="any SQLAlchemy URL; default sqlite:///<data_dir>/console.db"
     )
+    rig_id: str | None = Field(
+        None, min_length=1, max_length=RIG_ID_LENGTH, pattern=RIG_ID_PATTERN,
+        description="the rig this console drives, stamped on every job, trial, dataset and "
+        "model it makes; default <host name>-<hardware_backend>")
+    artifact_dir: Path | None = Field(
+        None, description="where dataset and model folders live (the store records paths "
+        "relative to it); default data_dir. Consoles sharing a database mount one shared "
+        "folder here")
     host: str = Field("127.0.0.1", description="bind address of the API and dashboard")
     port: int = Field(8000, ge=0, le=65535)
-    viser_host: str = Field("127.0.0.1", description="bind address of the 3D console; viser "
-                            "has no authentication, so keep it on loopback (or tunnel it)")
+    viser_host: str = Field("127.0.0.1", description="bind address of the 3D console; beyond "
+                            "loopback only with a required token (its panel then asks for "
+                            "it)")
     viser_port: int = Field(8080, ge=0, le=65535, description="the 3D console (viser)")
     scene_enabled: bool = Field(True, description="start the viser scene with the app")
     static_dir: Path = Field(REPO_STATIC_DIR, description="the dashboard's files")
@@ -60,6 +75,9 @@ class Settings(BaseSettings):
     api_token: SecretStr | None = Field(None, description="bearer token for changes")
     require_token_always: bool = Field(False, description="ask for the token on loopback too")
     cors_origins: tuple[str, ...] = Field((), description="exact origins; never '*'")
+    lan_hostnames: tuple[str, ...] = Field(
+        (), description="names the console answers to when bound beyond loopback (the Host "
+        "header must be one of them, a bind address or a loopback name)")
     operator: str = Field("operator", min_length=1, description="default operator name")
 
     bootstrap: BootstrapPreset = Field(
@@ -67,7 +85,17 @@ class Settings(BaseSettings):
     )
     trial_steps: int = Field(20, ge=1, le=400, description="default plan length per trial")
     max_queued_jobs: int = Field(16, ge=1, le=1000)
+    api_threads: int = Field(8, ge=1, le=200, description="threads that serve the plain "
+                             "(store-reading) routes; few, because each competes for the "
+                             "GIL with the event loop that answers the e-stop")
+    api_concurrency: int = Field(8, ge=1, le=1000, description="requests worked on at once "
+                                 "(the rest wait their turn; the e-stop never does): a short "
+                                 "turn of the event loop for the e-stop's request")
     stream_interval_s: float = Field(0.5, gt=0.0, le=10.0, description="SSE state period")
+    gil_switch_interval_s: float = Field(
+        0.001, gt=0.0, le=0.1, description="while the console serves, a thread waiting for "
+        "the GIL gets it after this long (Python's default 0.005): the e-stop's few steps "
+        "on the event loop wait less behind busy threads")
 
     @field_validator("camera_source", mode="before")
     @classmethod
@@ -92,6 +120,14 @@ class Settings(BaseSettings):
         return f"sqlite:///{(self.data_dir / 'console.db').resolve()}"
 
     @property
+    def resolved_rig_id(self) -> str:
+        return self.rig_id or default_rig_id(self.hardware_backend)
+
+    @property
+    def resolved_artifact_dir(self) -> Path:
+        return self.artifact_dir or self.data_dir
+
+    @property
     def is_loopback(self) -> bool:
         return is_loopback_host(self.host)
 
@@ -100,11 +136,25 @@ class Settings(BaseSettings):
         """Changes need the bearer token beyond loopback, and everywhere when asked to."""
         return self.require_token_always or not self.is_loopback
 
+    def token_matches(self, given: str | None) -> bool:
+        """Constant-time comparison with the API token (False when none is set)."""
+        expected = self.api_token.get_secret_value() if self.api_token else ""
+        return bool(expected and given) and secrets.compare_digest(
+            str(given).encode(), expected.encode())
+
     def check_serving(self) -> None:
-        """Refuse to serve without a token where one is required (and refuse weak ones)."""
+        """Refuse to serve without a token where one is required (and refuse weak ones),
+        and the 3D console beyond loopback unless a token is required and set."""
+        token = self.api_token.get_secret_value() if self.api_token else ""
+        if self.scene_enabled and not is_loopback_host(self.viser_host) and not (
+                self.token_required and token):
+            raise ConfigError(
+                f"the 3D console would listen on {self.viser_host}, beyond loopback, where "
+                "anyone could press its buttons: keep CATHETER_VISER_HOST on 127.0.0.1, or "
+                "set CATHETER_API_TOKEN with CATHETER_REQUIRE_TOKEN_ALWAYS=true (its panel "
+                "then asks for the token)")
         if not self.token_required:
             return
-        token = self.api_token.get_secret_value() if self.api_token else ""
         where = "always" if self.require_token_always else f"when bound to {self.host}"
         if not token:
             raise ConfigError(
@@ -131,6 +181,13 @@ class Settings(BaseSettings):
             )
         except ValueError as e:
             raise ConfigError(f"hardware settings are incomplete: {e}") from e
+
+
+def default_rig_id(backend: str) -> str:
+    """``<host name>-<backend>`` in the characters a rig id allows: one machine may drive a
+    real rig and run a simulated one, and those must not share their jobs or models."""
+    host = re.sub(r"[^A-Za-z0-9._-]+", "-", socket.gethostname()).strip("-._") or "host"
+    return f"{host[:RIG_ID_LENGTH - len(backend) - 1]}-{backend}"
 
 
 def is_loopback_host(host: str) -> bool:

@@ -3,7 +3,9 @@
 Every dataset, model and trial carries its provenance: content or model hash, seed, plant
 config hash, software version and operator, so a result can be traced to what produced it.
 Times are stored as UTC. Trial samples are rows of their own, written one by one as they
-arrive, so a crash mid-trial keeps everything already measured.
+arrive, so a crash mid-trial keeps everything already measured. Datasets, models, jobs and
+trials also carry the rig that made them (``rig_id``), so that several consoles can share
+one store (docs/console.md, "Several rigs, one store").
 """
 
 from __future__ import annotations
@@ -11,7 +13,16 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, ForeignKey, MetaData, String, UniqueConstraint
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    DateTime,
+    ForeignKey,
+    Integer,
+    MetaData,
+    String,
+    UniqueConstraint,
+)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
@@ -25,6 +36,9 @@ NAMING_CONVENTION = {
 }
 
 HASH_LENGTH = 64
+RIG_ID_LENGTH = 64
+# Seeds are 64-bit: SQLite's INTEGER is already, PostgreSQL's needs BIGINT (migration 0003).
+SEED_TYPE = Integer().with_variant(BigInteger(), "postgresql")
 
 
 class UTCDateTime(TypeDecorator[datetime]):
@@ -48,6 +62,12 @@ def utc_now() -> datetime:
     return datetime.now(UTC)
 
 
+def rig_column() -> Mapped[str]:
+    """The rig that made the row; the store stamps it (server/db/rows.py). The server default
+    only serves rows written by hand in SQL: they belong to no rig."""
+    return mapped_column(String(RIG_ID_LENGTH), index=True, server_default="")
+
+
 class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING_CONVENTION)
     type_annotation_map = {
@@ -61,6 +81,7 @@ class DatasetRow(Base):
     __tablename__ = "datasets"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[str] = rig_column()
     name: Mapped[str] = mapped_column(String(120), unique=True)
     path: Mapped[str] = mapped_column(String(1000))
     source: Mapped[str] = mapped_column(String(40))
@@ -69,7 +90,7 @@ class DatasetRow(Base):
     n_trials: Mapped[int]
     input_columns: Mapped[list[Any]]
     state_columns: Mapped[list[Any]]
-    seed: Mapped[int | None]
+    seed: Mapped[int | None] = mapped_column(SEED_TYPE)
     plant_config_hash: Mapped[str | None] = mapped_column(String(HASH_LENGTH))
     software_version: Mapped[str] = mapped_column(String(40))
     operator: Mapped[str] = mapped_column(String(80))
@@ -81,6 +102,7 @@ class ModelRow(Base):
     __tablename__ = "models"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[str] = rig_column()
     name: Mapped[str] = mapped_column(String(120), unique=True)
     kind: Mapped[str] = mapped_column(String(16), index=True)
     dataset_id: Mapped[int | None] = mapped_column(
@@ -88,7 +110,7 @@ class ModelRow(Base):
     )
     path: Mapped[str] = mapped_column(String(1000))
     model_hash: Mapped[str] = mapped_column(String(HASH_LENGTH))
-    seed: Mapped[int]
+    seed: Mapped[int] = mapped_column(SEED_TYPE)
     preset: Mapped[str] = mapped_column(String(40))
     state_columns: Mapped[list[Any]]
     metrics: Mapped[dict[str, Any]]
@@ -103,6 +125,7 @@ class JobRow(Base):
     __tablename__ = "jobs"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[str] = rig_column()
     kind: Mapped[str] = mapped_column(String(20))
     state: Mapped[str] = mapped_column(String(12), index=True)
     progress: Mapped[float] = mapped_column(default=0.0)
@@ -120,6 +143,7 @@ class TrialRow(Base):
     __tablename__ = "trials"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[str] = rig_column()
     job_id: Mapped[int | None] = mapped_column(
         ForeignKey("jobs.id", ondelete="SET NULL"), index=True
     )
@@ -147,7 +171,8 @@ class TrialRow(Base):
     time_to_stable_s: Mapped[float | None]
     images_used: Mapped[int | None]
     clipped_steps: Mapped[int | None]
-    seed: Mapped[int | None]
+    fault_count: Mapped[int] = mapped_column(default=0, server_default="0")
+    seed: Mapped[int | None] = mapped_column(SEED_TYPE)
     plant_config_hash: Mapped[str | None] = mapped_column(String(HASH_LENGTH))
     software_version: Mapped[str] = mapped_column(String(40))
     operator: Mapped[str] = mapped_column(String(80))

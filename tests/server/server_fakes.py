@@ -3,9 +3,14 @@
 Imported by name (`from server_fakes import ...`; pyproject puts tests/server on the path),
 not through conftest.py, which holds only the fixtures.
 
-The fake session has the RigSession methods and a toy plant (the tip moves with the
+The fake session implements the session contract of protocol version 2 (server/rig.py:
+``zero_targets``, ``reconnect``, ``take_fault_events``, a status with the commanded targets,
+the vent and latch state and the sensor faults) and has a toy plant (the tip moves with the
 pressures), so the real `hardware.collect.collect_dataset` runs on it and the app, queue,
 e-stop, storage and CSV paths are all exercised without the simulated bench or torch.
+Faults are injected on it the way the driver would report them: a recovered fault
+(``recover_fault``), an unplugged port (``unplug`` / ``replug``), a device error on the next
+command (``fail_next``), the firmware latching by itself (``firmware_latch``).
 A trial can be held at a step (``toolkit.hold``) to test queueing and cancel mid-trial.
 """
 
@@ -21,18 +26,30 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
-from hardware.errors import EStopLatchedError, RigBusyError, UnreachableTargetError
+from hardware.errors import (
+    ConsoleError,
+    DeviceConnectionError,
+    EStopLatchedError,
+    RigBusyError,
+    UnreachableTargetError,
+)
 from hardware.limits import SafetyLimits
 from hardware.pose import Pose
-from hardware.session import RigStatus
+from hardware.session import FaultEvent, RigStatus
 from server.app import create_app
+from server.jobs import ExperimentSpec, Toolkit
 from server.settings import Settings
-from server.worker import ExperimentSpec, Toolkit
 
+# Run a test (or, as `pytestmark`, a module) on SQLite and on PostgreSQL (conftest.py).
+BOTH_STORES = pytest.mark.parametrize(
+    "database_url", ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)],
+    indirect=True)
 WAIT_S = 15.0
 TOKEN = "s3cret-token-for-tests"
+LOCAL_URL = "http://127.0.0.1"  # the Host the console answers to (TestClient's is foreign)
 
 
 def toy_pose(p_kpa: np.ndarray, stage_mm: float) -> Pose:
@@ -45,6 +62,7 @@ class FakeSession:
     """A RigSession look-alike on a virtual clock; vent latches like the firmware does."""
 
     is_simulated = True
+    has_camera = True
     n_inputs = 2
 
     def __init__(self) -> None:
@@ -55,10 +73,45 @@ class FakeSession:
         self.stage = 0.0
         self.time_s = 0.0
         self.latched = False
+        self.latch_reason = "none"
+        self.vented = False
+        self.sensor_faults = 0
         self.vents = 0
+        self.vent_arrivals_monotonic: list[float] = []
+        self.vent_threads: list[str] = []  # where each VENT line was written
         self.commands: list[tuple[str, Any]] = []
         self.last_pose: Pose | None = None
         self.closed = False
+        self.plugged = True  # the port is there (reconnect succeeds)
+        self.linked = True  # the session's link works
+        self.reconnects = 0
+        self.fault_events: list[FaultEvent] = []
+        self.next_error: ConsoleError | None = None
+
+    # ----------------------------------------------------------------- fault injection
+    def recover_fault(self, kind: str, message: str) -> None:
+        """A fault the driver's retries recovered: the job goes on, the event is queued."""
+        self.fault_events.append(FaultEvent(kind, message, self.time_s))
+
+    def unplug(self) -> None:
+        self.plugged = self.linked = False
+
+    def replug(self) -> None:
+        self.plugged = True
+
+    def fail_next(self, error: ConsoleError) -> None:
+        """The next command answers with `error` (e.g. a pump fault, ERR INTERNAL)."""
+        self.next_error = error
+
+    def firmware_latch(self, reason: str, sensor_faults: int = 0) -> None:
+        """The firmware vents and latches by itself (watchdog, sensor)."""
+        self.latched, self.latch_reason, self.vented = True, reason, True
+        self.sensor_faults = sensor_faults
+        self.pressures_kpa = np.zeros(2)
+
+    def _link(self) -> None:
+        if not self.linked:
+            raise DeviceConnectionError("fake: the serial port is gone")
 
     @contextmanager
     def claim(self, owner: str) -> Iterator[FakeSession]:
@@ -73,17 +126,41 @@ class FakeSession:
             self._owner = previous
 
     def _command(self, name: str, value: Any) -> None:
+        self._link()
+        if self.next_error is not None:
+            error, self.next_error = self.next_error, None
+            raise error
         if self.latched:
             raise EStopLatchedError("firmware: e-stop latched")
         self.commands.append((name, value))
 
-    def set_pressures_kpa(self, targets_kpa) -> None:
+    def set_pressures_kpa(self, targets_kpa, command: str = "pressures") -> None:
         p = self.limits.check_pressures(targets_kpa)
         with self._lock:
-            self._command("pressures", p.tolist())
+            self._command(command, p.tolist())
             self.pressures_kpa = p
+            self.vented = False
+
+    def zero_targets(self) -> None:
+        """PSET 0 unless latched (then the chambers are vented already)."""
+        if self.latched:
+            self.commands.append(("zero", "skipped: latched"))
+            return
+        self.set_pressures_kpa([0.0, 0.0], command="zero")
+
+    def reconnect(self) -> None:
+        if not self.plugged:
+            raise DeviceConnectionError("fake: no device at the port")
+        self.linked = True
+        self.reconnects += 1
+        self.recover_fault("reconnect", "fake: reopened the port")
+
+    def take_fault_events(self) -> list[FaultEvent]:
+        events, self.fault_events = self.fault_events, []
+        return events
 
     def read_pressures_kpa(self) -> np.ndarray:
+        self._link()
         return self.pressures_kpa.copy()
 
     def move_stage_mm(self, position_mm: float) -> None:
@@ -99,16 +176,22 @@ class FakeSession:
     def home_stage(self) -> None:
         self.move_stage_mm(0.0)
 
-    def vent(self) -> None:
-        with self._lock:
-            self.vents += 1
-            self.latched = True
-            self.pressures_kpa = np.zeros(2)
+    def send_vent(self) -> Callable[[], None]:
+        """Immediate by contract: it does not take the session's lock; the firmware latches
+        as the line arrives, and the reply (the callable) is there at once."""
+        self.vent_arrivals_monotonic.append(time.monotonic())
+        self.vent_threads.append(threading.current_thread().name)
+        self.vents += 1
+        self.latched, self.latch_reason, self.vented = True, "estop", True
+        self.pressures_kpa = np.zeros(2)
+        return lambda: None
 
     def reset_estop(self) -> None:
-        self.latched = False
+        self._link()
+        self.latched, self.latch_reason = False, "none"
 
     def measure_pose(self) -> Pose:
+        self._link()
         self.last_pose = toy_pose(self.pressures_kpa, self.stage)
         return self.last_pose
 
@@ -119,8 +202,13 @@ class FakeSession:
         return self.time_s
 
     def status(self) -> RigStatus:
-        return RigStatus(not self.closed, tuple(self.pressures_kpa.tolist()), self.stage,
-                         self.latched, self.time_s, self.last_pose)
+        self._link()
+        p = tuple(self.pressures_kpa.tolist())
+        return RigStatus(connected=not self.closed, pressures_kpa=p, stage_mm=self.stage,
+                         estop_latched=self.latched, time_s=self.time_s,
+                         last_pose=self.last_pose, commanded_kpa=p,
+                         latch_reason=self.latch_reason, vented=self.vented,
+                         sensor_faults=self.sensor_faults, camera_available=True)
 
     def backbone_mm(self) -> np.ndarray:
         tip = toy_pose(self.pressures_kpa, self.stage)
@@ -276,6 +364,17 @@ class FakeToolkit:
                        experiments=experiments or {})
 
 
+def wait_until(condition: Callable[[], Any], what: str, timeout_s: float = WAIT_S) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"never: {what}"
+        time.sleep(0.01)
+
+
+def health(console: Console) -> dict:
+    return console.client.get("/api/v1/health").json()
+
+
 def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
     values: dict[str, Any] = dict(data_dir=tmp_path / "data", scene_enabled=False,
                                   bootstrap="off", stream_interval_s=0.05, trial_steps=4)
@@ -315,6 +414,23 @@ class Console:
         assert job["state"] == "succeeded", job
         return job["result"]["dataset_id"]
 
+    def trial_body(self) -> dict:
+        """A trial request at the centroid of the workspace hull (reachable)."""
+        x, y = self.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
+        return {"target": {"x_mm": float(x), "y_mm": float(y)}, "controller": "ssm"}
+
+    def submit(self) -> int:
+        r = self.post("/api/v1/jobs", json=self.trial_body())
+        assert r.status_code == 202, r.text
+        return r.json()["id"]
+
+    def start_held(self) -> int:
+        """Submit a trial and wait until it holds at the toolkit's `hold_at` step."""
+        self.fakes.reached.clear()
+        job_id = self.submit()
+        assert self.fakes.reached.wait(WAIT_S), "the trial never reached its hold"
+        return job_id
+
     def train(self, dataset_id: int, kind: str = "ssm", activate: bool = True) -> int:
         r = self.post("/api/v1/models/train",
                       json={"dataset_id": dataset_id, "kind": kind, "activate": activate})
@@ -334,5 +450,5 @@ def running_console(tmp_path: Path, fakes: FakeToolkit | None = None,
     app = create_app(settings, open_rig=lambda _config: session,
                      toolkit=fakes.toolkit(experiments))
     headers = {"Authorization": f"Bearer {TOKEN}"} if settings.api_token else {}
-    with TestClient(app) as client:
+    with TestClient(app, base_url=LOCAL_URL) as client:
         yield Console(client, session, fakes, headers)
