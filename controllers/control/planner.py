@@ -147,7 +147,9 @@ class ImageGuard:
 
 
 NO_GUARD = ImageGuard()
-DEFAULT_GUARD = NO_GUARD
+PLAN_MISS_GUARD = ImageGuard(max_plan_miss_mm=2.0)
+"""The guard on the re-plan's miss of its aim (docs/control.md: the criterion and its bound)."""
+DEFAULT_GUARD = PLAN_MISS_GUARD
 """The image guard every trial uses unless told otherwise (docs/control.md says why)."""
 
 NO_APPROACH = Approach()

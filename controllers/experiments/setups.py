@@ -20,7 +20,7 @@ from controllers.control import (
     Approach,
     ImageGuard,
 )
-from controllers.mpc import MPCSettings
+from controllers.mpc import PAPER_MPC, MPCSettings
 from hardware.errors import ConfigError
 
 
@@ -47,7 +47,8 @@ class Setup:
 
 
 SETUPS: dict[str, Setup] = {
-    "paper": Setup(preset="fast", mpc=MPCSettings(), approach=NO_APPROACH, guard=NO_GUARD),
+    "paper": Setup(preset="fast", train_overrides={"delays": 0, "monomial_degree": 4},
+                   mpc=PAPER_MPC, approach=NO_APPROACH, guard=NO_GUARD),
     "default": Setup(),
 }
 

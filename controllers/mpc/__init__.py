@@ -1,6 +1,6 @@
 """Condensed lifted-space MPC (eq. 13) on OSQP: set up once, update q, l, u per step."""
 
-from controllers.mpc.lifted import LiftedMPC, MPCPlan, MPCSettings, StepRecord
+from controllers.mpc.lifted import PAPER_MPC, LiftedMPC, MPCPlan, MPCSettings, StepRecord
 from controllers.mpc.qp import CondensedQP, CostWeights, condense
 from controllers.mpc.solver import QPSolver, SolveResult
 
@@ -10,6 +10,7 @@ __all__ = [
     "LiftedMPC",
     "MPCPlan",
     "MPCSettings",
+    "PAPER_MPC",
     "QPSolver",
     "SolveResult",
     "StepRecord",

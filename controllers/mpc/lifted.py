@@ -32,7 +32,7 @@ MONOTONE_DEADBAND_KPA = 0.5
 
 @dataclass(frozen=True)
 class MPCSettings:
-    """Horizon and cost weights of eq. 13, in normalised units.
+    """Horizon, target and cost weights of eq. 13, in normalised units.
 
     Each weight is divided by the squared spread of what it weighs, so the defaults hold for
     mm-scale SSM states and tanh-scale neural lifts alike: the lifted error by the spread of
@@ -52,8 +52,8 @@ class MPCSettings:
     increment_weight: float = 1e-3
     rate_limited: bool = True
     monotone: bool = False
-    target: Literal["lift", "equilibrium"] = "lift"
-    reference_weight: float = 0.1
+    target: Literal["lift", "equilibrium"] = "equilibrium"
+    reference_weight: float = 100.0
     eps: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -72,6 +72,10 @@ class MPCSettings:
         if self.monotone and not self.rate_limited:
             raise ConfigError("a monotone MPC plan constrains the increments, which only a "
                               "rate-limited plan has rows for")
+
+
+PAPER_MPC = MPCSettings(target="lift", monotone=False)
+"""The paper's MPC (eq. 13): the lifted target gamma(x_des), no input reference."""
 
 
 @dataclass
@@ -220,18 +224,18 @@ class LiftedMPC:
     def lifted_target(self, x_des: np.ndarray, u_des: np.ndarray | None
                       ) -> tuple[np.ndarray, np.ndarray | None]:
         """(z_des, the target's pressure): gamma(x_des) and u_des as given ("lift"), or the
-        model's fixed point at x_des and its pressure ("equilibrium", refined from u_des)."""
+        model's fixed point at x_des and its pressure ("equilibrium", refined from u_des, or
+        from the middle of the input box without one)."""
         x_des = np.asarray(x_des, dtype=float).reshape(self.model.n_state)
         if self.settings.target == "lift":
             return self.model.lift_held(x_des, u_des), u_des
-        if u_des is None:
-            raise ConfigError("an equilibrium target needs the target's pressure (u_des_kpa)")
         if self.model.input_is_linear:
             low, high = self.low, self.high
         else:
             low = np.full(self.model.n_input, self.limits.min_pressure_kpa)
             high = np.full(self.model.n_input, self.limits.max_pressure_kpa)
-        return equilibrium_target(self.model, x_des, u_des, low, high, self.state_spread)
+        guess = (low + high) / 2.0 if u_des is None else u_des
+        return equilibrium_target(self.model, x_des, guess, low, high, self.state_spread)
 
     def solve_step(
         self, q_target: np.ndarray, z: np.ndarray, v_prev: np.ndarray,

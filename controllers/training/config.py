@@ -75,8 +75,11 @@ PRESETS: dict[str, TrainConfig] = {
                          schedule="paper"),
     "fast": TrainConfig(batch_size=128, lr=1e-2, max_epochs=60, schedule="joint",
                         lr_schedule="cosine", patience=15, ema_decay=0.98, lifted_weight=0.3,
-                        input_state="predicted"),
+                        input_state="predicted", delays=2, monomial_degree=2),
 }
+"""``fast`` carries delay coordinates (2 samples of x and u) and, for MBKM, degree 2 since
+they measured best open loop (docs/results.md); ``paper`` is the paper's protocol, without
+them. The fast schedule without delays is ``fast`` with ``delays=0, monomial_degree=4``."""
 
 
 def resolve_config(preset: str | TrainConfig, **overrides: object) -> TrainConfig:

@@ -53,6 +53,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--error-budget", action="store_true",
                         help="Exp 1: split each attempt's error into planning, steady-state "
                              "map, path, creep and tracking (budget.md)")
+    parser.add_argument("--twins", action="store_true",
+                        help="Exp 1: replay each imaged attempt's first plan open loop from "
+                             "rest too, its open-loop twin (report: the worst excess over it)")
     parser.add_argument("--hold-s", type=float, default=60.0,
                         help="error budget: how long the final pressures are held (s)")
     parser.add_argument("--mpc-horizon", type=int, default=None, help="MPC horizon (steps)")
@@ -65,8 +68,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dither-swings", type=int, default=6,
                         help="control periods the dither takes")
     parser.add_argument("--guard", action=argparse.BooleanOptionalAction, default=None,
-                        help="the image guard (falls back to open loop when the disturbance "
-                             "estimates grow)")
+                        help="the image guard (falls back to the open-loop plan when a "
+                             "re-plan misses its aim by more than 2 mm)")
     parser.add_argument("--plant-config", type=Path, default=None,
                         help="plant-config JSON for the simulated bench")
     parser.add_argument("--serial-port", default=None, help="run on the real rig")
@@ -77,7 +80,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def chosen_setup(args: argparse.Namespace):
     """The named setup with the command line's single overrides."""
-    from controllers.control import Approach, ImageGuard
+    from controllers.control import NO_GUARD, PLAN_MISS_GUARD, Approach
     from controllers.experiments.setups import setup_named
 
     setup = setup_named(args.setup)
@@ -86,8 +89,7 @@ def chosen_setup(args: argparse.Namespace):
     train = {} if args.delays is None else {"delays": args.delays}
     approach = None if args.dither_kpa is None else Approach(args.dither_kpa,
                                                                args.dither_swings)
-    guard = None if args.guard is None else (ImageGuard() if args.guard
-                                             else ImageGuard(growth=None))
+    guard = None if args.guard is None else (PLAN_MISS_GUARD if args.guard else NO_GUARD)
     setup = setup.with_overrides(train=train, mpc=mpc, approach=approach, guard=guard)
     if args.preset is not None:
         setup = replace(setup, preset=args.preset)
@@ -162,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
         if args.which == "exp1":
             config = Exp1Config(n_targets=args.targets, seed=args.seed, steps=args.steps,
                                 imaging_budgets=budgets, approach=setup.approach,
-                                guard=setup.guard)
+                                guard=setup.guard, replay_twins=args.twins)
             if args.error_budget:
                 outcome = run_error_budget(session, controllers, out, config, args.hold_s,
                                            progress=show_budget)

@@ -265,7 +265,8 @@ def test_a_monotone_plan_needs_the_target_pressure_and_rate_rows() -> None:
     with pytest.raises(ConfigError, match="rate-limited"):
         MPCSettings(monotone=True, rate_limited=False)
     with pytest.raises(ConfigError, match="u_des_kpa"):
-        make_mpc(ToyLinearModel(), monotone=True).plan(np.zeros(2), np.ones(2), 3)
+        make_mpc(ToyLinearModel(), monotone=True, target="lift").plan(np.zeros(2), np.ones(2),
+                                                                      3)
 
 
 @pytest.mark.parametrize("model", [ToyLinearModel(), ToyNonlinearInputModel()])
@@ -280,7 +281,7 @@ def test_an_equilibrium_target_finds_the_pressure_that_holds_the_target(model) -
     np.testing.assert_allclose(z_des, model.lift(x), atol=1e-3)
     plan = mpc.plan(np.zeros(2), x, 40, u_des_kpa=u_star + 3.0)
     np.testing.assert_allclose(plan.pressures_kpa[-1], u_star, atol=0.5)
-    with pytest.raises(ConfigError, match="u_des_kpa"):
-        mpc.plan(np.zeros(2), x, 3)
+    no_guess = mpc.plan(np.zeros(2), x, 40)  # the search starts mid-box instead
+    np.testing.assert_allclose(no_guess.pressures_kpa[-1], u_star, atol=0.5)
     with pytest.raises(ConfigError, match="target"):
         MPCSettings(target="nowhere")

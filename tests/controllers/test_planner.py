@@ -11,6 +11,7 @@ import pytest
 from test_mpc import ToyLinearModel
 
 from controllers.control import (
+    NO_GUARD,
     Approach,
     ImageGuard,
     Plan,
@@ -256,7 +257,7 @@ def test_the_guard_falls_back_to_the_open_loop_plan_when_a_replan_misses_its_aim
     assert np.abs(np.diff(np.vstack([np.zeros(2), rig.commands]), axis=0)).max() <= 20 + 1e-9
     assert guarded.error_mm == pytest.approx(open_loop.error_mm, abs=0.05)
     unguarded = run_open_loop_trial(FakeRig(plant), AimBlindController(model), target, 30,
-                                    imaging_budget=8)
+                                    imaging_budget=8, guard=NO_GUARD)
     assert unguarded.guard_fired_at is None and unguarded.images_used == 8
 
 
