@@ -65,6 +65,11 @@ class RigConfig(BaseModel):
     calibration_path: Path | None = Field(None, description="camera calibration JSON (serial)")
     plant_config_path: Path | None = Field(None, description="plant config JSON (simulated)")
     seed: int = Field(0, ge=0, description="seed of the simulated bench")
+    sim_link_timeout_s: float = Field(
+        0.5, gt=0.0, le=60.0, description="simulated bench: the driver's wait for each reply "
+        "(wall time). The bench runs on its own simulated clock, so only a loaded host makes "
+        "a reply late: long experiments on a shared machine raise it (measured: replies "
+        "missed 0.5 s at a load average of 20 on 2 cores)")
     limits: SafetyLimits = SafetyLimits()
     control_period_s: float = Field(0.5, gt=0.0, le=10.0)
 
@@ -517,7 +522,8 @@ def open_bench_session(bench: _Bench, config: RigConfig, *,
     bench's firmware, to inject a fault or read its state, build the bench themselves)."""
     try:
         transport = (transport_factory or SerialTransport)(bench.port)
-        driver = RigDriver(bench.port, config.limits, transport=transport)
+        driver = RigDriver(bench.port, config.limits, timeout_s=config.sim_link_timeout_s,
+                           transport=transport)
         driver.open()
     except Exception:
         bench.close()

@@ -2,7 +2,8 @@
 
 Defaults are chosen on selection seeds (10 and up), never on the reported ones
 (docs/results.md). One process trains each (dataset, training variant, method) once and
-runs every control variant on the same targets, so the variants differ in one thing only.
+runs every control variant on the same target pressures (their settled tips move by a few
+tenths of a mm with the rig's hysteresis history), so the variants differ in one thing.
 Run: ``python -m controllers.experiments.sweep --datasets D1,D2 --train d0,d2 --control
 lift,eq --out sweep.json`` (each dataset's bench seed and plant config are its own; the
 targets and training use the bench seed the dataset was collected with; ``--plant-config``
@@ -55,7 +56,7 @@ def sweep(folder: Path, train: list[str], control: list[str], methods: list[str]
     dataset = Dataset.load(folder)
     seed = int(dataset.rig_provenance["seed"])
     rows = []
-    rig = RigConfig(seed=seed, plant_config_path=plant_config)
+    rig = RigConfig(seed=seed, plant_config_path=plant_config, sim_link_timeout_s=5.0)
     with open_session(rig) as session, session.claim("sweep"):
         check_same_rig(dataset, session.provenance(), f"dataset {folder}")
         for t in train:

@@ -68,7 +68,8 @@ def rig_config_from_args(args: argparse.Namespace, bench_seed: int | None = None
         camera = int(args.camera) if args.camera and args.camera.isdigit() else args.camera
         return RigConfig(backend="serial", serial_port=args.serial_port, camera_source=camera,
                          calibration_path=args.calibration, seed=seed)
-    return RigConfig(plant_config_path=args.plant_config, seed=seed)
+    return RigConfig(plant_config_path=args.plant_config, seed=seed,
+                     sim_link_timeout_s=getattr(args, "sim_link_timeout_s", 0.5))
 
 
 def _print_summary(dataset, folder: Path, elapsed_s: float) -> None:

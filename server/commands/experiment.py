@@ -72,6 +72,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "re-plan misses its aim by more than 2 mm)")
     parser.add_argument("--plant-config", type=Path, default=None,
                         help="plant-config JSON for the simulated bench")
+    parser.add_argument("--sim-link-timeout-s", type=float, default=0.5,
+                        help="simulated bench: the driver's wait for each reply (raise it on "
+                             "a loaded machine)")
     parser.add_argument("--serial-port", default=None, help="run on the real rig")
     parser.add_argument("--camera", default=None, help="camera index or path (real rig)")
     parser.add_argument("--calibration", type=Path, default=None,
