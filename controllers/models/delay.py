@@ -143,7 +143,9 @@ class DelayEmbedded(LiftedLinearModel):
         x = as_features(x, self.n_state, "x")
         u = (np.zeros(x.shape[:-1] + (self.n_input,)) if u_held is None
              else as_features(u_held, self.n_input, "u_held"))
-        x, u = np.broadcast_arrays(x[..., None, :], u[..., None, :])
+        batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])  # n and m may differ
+        x = np.broadcast_to(x, batch + x.shape[-1:])[..., None, :]
+        u = np.broadcast_to(u, batch + u.shape[-1:])[..., None, :]
         return embed_history(np.repeat(x, self.delays + 1, axis=-2),
                              np.repeat(u, self.delays, axis=-2))
 

@@ -16,6 +16,12 @@ from hardware.dataset import Dataset
 from hardware.errors import ModelArtifactError
 
 
+def inner_lifting(manifest: dict) -> dict:
+    """The lifting of the model itself, inside a delay wrapper's manifest if there is one."""
+    lifting = manifest["lifting"]
+    return lifting["inner"]["lifting"] if "inner" in lifting else lifting
+
+
 @pytest.fixture(scope="module")
 def trained(pose_dataset: Dataset) -> dict:
     """One small model of every kind, trained through train_model (provenance included)."""
@@ -39,9 +45,11 @@ def test_round_trip_predicts_identically(trained: dict, kind: str, tmp_path,
         assert key in manifest, key
     assert manifest["dataset"]["content_hash"] == pose_dataset.content_hash()
     assert loaded.manifest["metrics"] == model.manifest["metrics"]
+    if kind != "pcc":  # the fast preset's models carry delay coordinates
+        assert manifest["lifting"]["delays"] == 2
     if kind == "nink":
-        assert manifest["lifting"]["state_hidden"] == [128, 128]
-        assert manifest["lifting"]["input_hidden"] == [32, 32]
+        assert inner_lifting(manifest)["state_hidden"] == [128, 128]
+        assert inner_lifting(manifest)["input_hidden"] == [32, 32]
         assert np.allclose(loaded.input_tilde_bounds[0], model.input_tilde_bounds[0])
 
 
@@ -82,7 +90,7 @@ def test_neural_artifact_with_wrong_layer_sizes_is_refused(trained: dict, tmp_pa
     folder = save_model(trained["link"], tmp_path / "link")
     manifest_path = folder / "manifest.json"
     manifest = json.loads(manifest_path.read_text())
-    manifest["lifting"]["state_hidden"] = [64, 64]
+    inner_lifting(manifest)["state_hidden"] = [64, 64]
     manifest_path.write_text(json.dumps(manifest))
     with pytest.raises(ModelArtifactError, match="cannot rebuild the link model"):
         load_model(folder)

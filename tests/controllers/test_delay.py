@@ -111,3 +111,12 @@ def test_a_delay_model_is_scored_on_its_true_histories(delay_models, position_da
     metrics = evaluate_models({"ssm": model}, test, 20).metrics_of("ssm")
     assert metrics == {k: v for k, v in model.provenance["metrics"].items() if k != "horizon"}
     assert set(metrics["r_step"]) == {"x_mm", "y_mm"}
+
+
+def test_a_pose_delay_model_holds_three_states_against_two_inputs(pose_dataset: Dataset
+                                                                  ) -> None:
+    model, _ = train_model("ssm", pose_dataset, delays=DELAYS)
+    assert (model.n_state, model.n_input) == (3, 2)
+    assert model.lift_held(np.zeros(3), np.ones(2)).shape == (model.n_lift,)
+    assert model.lift_held(np.zeros((4, 3)), np.ones(2)).shape == (4, model.n_lift)
+    assert model.predict(np.zeros(3), np.ones((5, 2))).shape == (6, 3)

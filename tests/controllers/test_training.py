@@ -186,7 +186,7 @@ def test_training_is_deterministic_and_reports_progress(pose_dataset: Dataset) -
 
 def test_float64_training_and_position_only_states(pose_dataset: Dataset, tmp_path) -> None:
     model, report = train_model("nink", pose_dataset, max_epochs=2, horizon=5, dtype="float64",
-                                state_columns=("x_mm", "y_mm"))
+                                state_columns=("x_mm", "y_mm"), delays=0)
     assert model.n_state == 2 and model.net.A.dtype == torch.float64
     assert set(report.held_out_rmse()) == {"x_mm", "y_mm"}
     png = report.plot_curve(tmp_path / "curve.png")
