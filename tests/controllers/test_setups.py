@@ -1,0 +1,39 @@
+"""The named setups: the console's defaults are the `default` setup, `paper` is eq. 13."""
+
+from __future__ import annotations
+
+import pytest
+
+from controllers.control import DEFAULT_APPROACH, DEFAULT_GUARD, NO_GUARD
+from controllers.experiments.exp1 import Exp1Config
+from controllers.experiments.setups import SETUPS, setup_named
+from controllers.mpc import PAPER_MPC, MPCSettings
+from controllers.training.config import resolve_config
+from hardware.collect import DEFAULT_PROTOCOL, PROTOCOLS, CollectionProtocol
+from hardware.errors import ConfigError
+from server.bootstrap import TRAINING_PRESET
+
+
+def test_the_console_runs_the_default_setup() -> None:
+    default = SETUPS["default"]
+    # the console trains with the bootstrap preset and no overrides, plans with the MPC's
+    # own defaults, and runs trials and experiments with the planner's defaults
+    assert default.preset == TRAINING_PRESET and default.train_overrides == {}
+    assert default.mpc == MPCSettings()
+    assert default.approach == DEFAULT_APPROACH == Exp1Config().approach
+    assert default.guard == DEFAULT_GUARD == Exp1Config().guard
+    assert CollectionProtocol() == PROTOCOLS[DEFAULT_PROTOCOL]
+    # what measured best on the selection seeds (docs/results.md)
+    assert resolve_config(default.preset).delays == 2
+    assert MPCSettings().target == "equilibrium" and not MPCSettings().monotone
+    assert DEFAULT_GUARD.max_plan_miss_mm == 2.0
+
+
+def test_the_paper_setup_is_the_paper_faithful_one() -> None:
+    paper = setup_named("paper")
+    assert resolve_config(paper.preset, **paper.train_overrides).delays == 0
+    assert resolve_config(paper.preset, **paper.train_overrides).monomial_degree == 4
+    assert paper.mpc == PAPER_MPC and paper.mpc.target == "lift"
+    assert paper.guard == NO_GUARD and not paper.approach.active
+    with pytest.raises(ConfigError, match="unknown setup"):
+        setup_named("best")
