@@ -21,8 +21,8 @@ from fastapi.responses import RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 
-from controllers.control import METHOD_KINDS
-from hardware.errors import ConfigError
+from controllers.control import METHOD_KINDS, Target
+from hardware.errors import ConfigError, ConsoleError, UnreachableTargetError
 from hardware.pose import Pose
 from hardware.session import RigConfig, RigSession, open_session
 from hardware.version import software_version
@@ -39,6 +39,7 @@ from server.db import jobs as job_store
 from server.db import migrate
 from server.db import trials as trial_store
 from server.db.engine import Database
+from server.db.tables import ModelRow
 from server.errors import ConflictError, UnavailableError
 from server.events import EventBus
 from server.registry import ModelRegistry
@@ -46,6 +47,7 @@ from server.scene.backend import (
     ActiveJob,
     ModelChoice,
     SceneState,
+    TargetCheck,
     TargetPose,
     TrialOutcome,
 )
@@ -78,13 +80,33 @@ class ConsoleState:
 
     # ----------------------------------------------------------------- submissions
     def submit_trial(self, request: JobCreate, operator: str) -> int:
-        """Check the model and the target now (clear 4xx), then queue the trial."""
+        """Check the model and the target now (clear 4xx), then queue the trial with its
+        stage offset resolved ("auto" becomes the shared rule's number)."""
         row = self.registry.resolve(request.controller, request.model_id)
-        stage_mm = self.worker.snapshot.get().stage_mm + request.stage_offset_mm
-        self.registry.check_reachable(row, request.target.x_mm, request.target.y_mm, stage_mm)
+        t = request.target
+        offset = self.stage_offset(row, Target(t.x_mm, t.y_mm, t.theta_deg),
+                                   request.stage_offset_mm)
         params = request.model_dump(mode="json")
-        params["model_id"] = row.id
+        params.update(model_id=row.id, stage_offset_mm=offset,
+                      stage_offset_auto=request.stage_offset_mm == "auto")
         return self.worker.submit("trial", params, operator)
+
+    def stage_offset(self, row: ModelRow, target: Target, offset_mm: float | str) -> float:
+        """The checked stage offset for `target` (UnreachableTargetError with the nearest
+        point when the model cannot reach it); "auto" takes the shared offset rule."""
+        stage_mm = self.worker.snapshot.get().stage_mm
+        if offset_mm == "auto":
+            found = self.registry.propose_offset(row, target, stage_mm)
+            if found.retargeted:
+                aim = found.aim
+                raise UnreachableTargetError(
+                    f"the model reaches y {target.y_mm:.2f} mm with heading "
+                    f"{target.theta_deg:.1f} deg at no x; the nearest reachable pose is y "
+                    f"{aim.y_mm:.2f} mm, heading {aim.theta_deg:.1f} deg",
+                    nearest=(aim.x_mm + found.offset_mm, aim.y_mm, aim.theta_deg))
+            offset_mm = found.offset_mm
+        self.registry.check_reachable(row, target, stage_mm, float(offset_mm))
+        return float(offset_mm)
 
     def _name_taken(self, job_kind: str, stored: Callable[[str], bool]) -> Callable[[str], bool]:
         """A name is taken when stored or claimed by a queued or running job of `job_kind`."""
@@ -179,14 +201,39 @@ class ConsoleState:
 
     def latest_state(self) -> SceneState:
         snap = self.worker.snapshot.get()
-        workspace = self.registry.default_workspace()
         return SceneState(
             connected=snap.connected, pose=snap.last_pose, pressures_kpa=snap.pressures_kpa,
             stage_mm=snap.stage_mm, estop_latched=self.worker.latched.is_set(),
             backbone_mm=snap.backbone_mm,
-            workspace_boundary_mm=None if workspace is None else workspace.polygon_mm,
+            workspace_boundary_mm=self.workspace_outline(None, snap.stage_mm),
             active_job=self._active_job(),
         )
+
+    def workspace_outline(self, model_id: int | None, stage_mm: float | None = None
+                          ) -> np.ndarray | None:
+        """The reachable outline (world frame, stage where it is) of `model_id`, or of the
+        scene's default model; None when unknown."""
+        row = self.registry.scene_model() if model_id is None \
+            else self.registry.get_model(model_id)
+        reach = None if row is None else self.registry.reach(row)
+        if reach is None:
+            return None
+        return reach.outline_mm(self.worker.snapshot.get().stage_mm if stage_mm is None
+                                else stage_mm)
+
+    def check_target(self, *, target_x_mm: float, target_y_mm: float,
+                     target_theta_deg: float | None, controller: str, model_id: int | None,
+                     stage_offset_mm: float | None) -> TargetCheck:
+        """What the panel shows before Go: the stage offset a target gets (None: the shared
+        rule) and whether the API would accept it, with the nearest point when not."""
+        try:
+            row = self.registry.resolve(controller, model_id)
+            target = Target(target_x_mm, target_y_mm, target_theta_deg)
+            offset = self.stage_offset(row, target, "auto" if stage_offset_mm is None
+                                       else stage_offset_mm)
+        except ConsoleError as e:
+            return TargetCheck(False, None, str(e), getattr(e, "nearest", None))
+        return TargetCheck(True, offset, f"reachable with a stage offset of {offset:.1f} mm")
 
     def _active_job(self) -> ActiveJob | None:
         active = self.worker.active
@@ -245,7 +292,8 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     session = open_rig(settings.rig_config())
     stack.callback(session.close)
 
-    registry = ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model)
+    registry = ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model,
+                             toolkit.build_controller, session.limits, settings.control_period_s)
     bootstrap(settings, session, registry, toolkit, progress)
     registry.preload_active()
 

@@ -2,9 +2,11 @@
 
 Artifacts live under ``<data_dir>/datasets/<name>`` and ``<data_dir>/models/<name>``; the
 database holds what they are (hash, seed, metrics, provenance) and which model is active
-per kind. Loaded models are cached, so a trial does not re-read weights. The registry also
-knows each dataset's workspace (the convex hull of its measured tip positions with the stage
-at 0 mm), which is how a job's target is checked for reachability before it is queued.
+per kind. Loaded models are cached, so a trial does not re-read weights. So is, per model,
+its controller with everything built once (the workspace sampled from the rest state, the
+MPC's QP) and the :class:`~controllers.control.reach.ModelReach` that the API's check, the
+scene's outline, the panel's offset and the controller's own check all use; the caches are
+keyed by the model's hash, so a changed model is never served stale.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import math
 import shutil
 import threading
 from collections.abc import Callable
@@ -21,11 +22,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
-from controllers.control import METHOD_KINDS
+from controllers.control import METHOD_KINDS, METHODS, Target
+from controllers.control.reach import ModelReach
+from controllers.control.stage_offset import StageOffset
 from hardware.dataset import Dataset
-from hardware.errors import ConfigError, ConsoleError, UnreachableTargetError
+from hardware.errors import ConfigError, ConsoleError
+from hardware.limits import SafetyLimits
 from hardware.version import software_version
 from server.db import catalog
 from server.db.engine import Database
@@ -41,10 +44,11 @@ CONTROLLER_DESCRIPTIONS: dict[str, str] = {
     "ssm": "linear state-space model with MPC",
     "pcc": "piecewise-constant-curvature model with damped least squares",
 }
-REACH_MARGIN_MM = 1.0  # hull of noisy measurements: tolerate this much outside it
+METHOD_OF_KIND = {kind: method for method, kind in METHOD_KINDS.items()}
 
 ModelLoader = Callable[[Path], Any]
 ModelSaver = Callable[[Any, Path], Path]
+ControllerBuilder = Callable[..., Any]
 
 
 def directory_hash(folder: Path) -> str:
@@ -80,69 +84,25 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
-@dataclasses.dataclass(frozen=True)
-class Workspace:
-    """Reachable tip positions with the stage at 0 mm: a closed (P, 2) hull polygon."""
-
-    polygon_mm: np.ndarray
-
-    @classmethod
-    def from_dataset(cls, dataset: Dataset) -> Workspace | None:
-        if not {"x_mm", "y_mm"} <= set(dataset.columns):
-            return None
-        xy = np.column_stack([dataset.column("x_mm"), dataset.column("y_mm")])
-        if "stage_mm" in dataset.columns:
-            xy[:, 0] -= dataset.column("stage_mm")
-        try:
-            hull = ConvexHull(xy)
-        except QhullError:
-            return None
-        vertices = xy[hull.vertices]
-        return cls(np.vstack([vertices, vertices[:1]]))
-
-    def check(self, x_mm: float, y_mm: float, stage_mm: float) -> None:
-        """Raise UnreachableTargetError, with the nearest reachable point, when (x, y) lies
-        more than REACH_MARGIN_MM outside the hull placed at `stage_mm`."""
-        point = np.array([x_mm - stage_mm, y_mm])
-        distance, nearest = self._outside_distance(point)
-        if distance > REACH_MARGIN_MM:
-            nearest_world = (float(nearest[0] + stage_mm), float(nearest[1]))
-            raise UnreachableTargetError(
-                f"target ({x_mm:.1f}, {y_mm:.1f}) mm is {distance:.1f} mm outside the "
-                f"workspace with the stage at {stage_mm:.1f} mm; nearest reachable point "
-                f"({nearest_world[0]:.1f}, {nearest_world[1]:.1f}) mm",
-                nearest=nearest_world,
-            )
-
-    def _outside_distance(self, point: np.ndarray) -> tuple[float, np.ndarray]:
-        a, b = self.polygon_mm[:-1], self.polygon_mm[1:]
-        edge = b - a
-        # Hull vertices run counter-clockwise: inside means left of every edge.
-        cross = edge[:, 0] * (point[1] - a[:, 1]) - edge[:, 1] * (point[0] - a[:, 0])
-        if np.all(cross >= 0):
-            return 0.0, point
-        t = np.clip(np.einsum("ij,ij->i", point - a, edge) / np.einsum("ij,ij->i", edge, edge),
-                    0.0, 1.0)
-        candidates = a + t[:, None] * edge
-        distances = np.linalg.norm(candidates - point, axis=1)
-        best = int(np.argmin(distances))
-        return float(distances[best]), candidates[best]
-
-
 class ModelRegistry:
     """Datasets and models of one data directory; safe to call from any thread."""
 
     def __init__(self, db: Database, data_dir: Path, load_model: ModelLoader,
-                 save_model: ModelSaver) -> None:
+                 save_model: ModelSaver, build_controller: ControllerBuilder | None = None,
+                 limits: SafetyLimits | None = None, control_period_s: float = 0.5) -> None:
         self.db = db
         self.data_dir = Path(data_dir)
         self.datasets_dir = Path(data_dir) / "datasets"
         self.models_dir = Path(data_dir) / "models"
         self._load_model = load_model
         self._save_model = save_model
+        self._build_controller = build_controller
+        self.limits = limits or SafetyLimits()
+        self.control_period_s = float(control_period_s)
         self._lock = threading.Lock()
+        self._prepare_lock = threading.Lock()  # one thread builds a model's controller
         self._models: dict[int, Any] = {}
-        self._workspaces: dict[int, Workspace | None] = {}
+        self._prepared: dict[tuple[int, str], tuple[Any, ModelReach | None]] = {}
 
     # ----------------------------------------------------------------- datasets
     def add_dataset(self, dataset: Dataset, name: str, source: str, operator: str,
@@ -225,8 +185,12 @@ class ModelRegistry:
             return catalog.get_model(s, model_id)
 
     def activate(self, model_id: int) -> ModelRow:
+        """Make the model its kind's active one and build its controller now (not at the
+        first trial)."""
         with self.db.session() as s:
-            return catalog.activate_model(s, model_id)
+            row = catalog.activate_model(s, model_id)
+        self._prepare_logged(row)
+        return row
 
     def delete(self, model_id: int) -> ModelRow:
         """Remove the row and the artifact folder (trials keep the model's hash)."""
@@ -234,6 +198,8 @@ class ModelRegistry:
             row = catalog.delete_model(s, model_id)
         with self._lock:
             self._models.pop(model_id, None)
+            for key in [k for k in self._prepared if k[0] == model_id]:
+                del self._prepared[key]
         folder = Path(row.path)
         if folder.is_dir() and folder.resolve().is_relative_to(self.models_dir.resolve()):
             shutil.rmtree(folder)
@@ -277,14 +243,18 @@ class ModelRegistry:
         return (active or fitting)[-1]
 
     def preload_active(self) -> None:
-        """Load the active models now, so the first trial after start-up does not pay for
-        reading weights and importing torch (about 2 s, measured on the first click)."""
+        """Load the active models and build their controllers now, so the first trial after
+        start-up does not pay for reading weights, importing torch (about 2 s, measured on
+        the first click), sampling the workspace or setting up the MPC."""
         for row in self.list_models():
             if row.is_active:
-                try:
-                    self.load(row)
-                except ConsoleError as e:  # a broken artifact fails its own trials, clearly
-                    log.warning("could not preload model %s (%s): %s", row.id, row.name, e)
+                self._prepare_logged(row)
+
+    def _prepare_logged(self, row: ModelRow) -> None:
+        try:
+            self.controller(row)
+        except ConsoleError as e:  # a broken artifact fails its own trials, clearly
+            log.warning("could not prepare model %s (%s): %s", row.id, row.name, e)
 
     def load(self, row: ModelRow) -> Any:
         """The model object of `row`, loaded once and cached."""
@@ -295,34 +265,68 @@ class ModelRegistry:
         with self._lock:
             return self._models.setdefault(row.id, model)
 
-    # ----------------------------------------------------------------- workspace
-    def workspace(self, dataset_id: int | None) -> Workspace | None:
-        """The workspace of a dataset (cached); None when unknown."""
-        if dataset_id is None:
+    # ----------------------------------------------------------------- controllers, reach
+    def controller(self, row: ModelRow) -> Any:
+        """The controller of `row`'s model, built once, its workspace sampled from the rest
+        state; what a trial plans with (the same object every time)."""
+        return self._prepare(row)[0]
+
+    def reach(self, row: ModelRow) -> ModelReach | None:
+        """The model's workspace and frame; None when it has no position states or no
+        dataset to find its rest state in."""
+        return self._prepare(row)[1]
+
+    def _prepare(self, row: ModelRow) -> tuple[Any, ModelReach | None]:
+        key = (row.id, row.model_hash)
+        with self._lock:
+            if key in self._prepared:
+                return self._prepared[key]
+        with self._prepare_lock:
+            with self._lock:
+                if key in self._prepared:
+                    return self._prepared[key]
+            if self._build_controller is None:
+                raise ConfigError("this registry was made without a controller builder")
+            controller = self._build_controller(
+                METHOD_OF_KIND[row.kind], self.load(row), self.limits,
+                control_period_s=self.control_period_s)
+            reach = self._reach_of(row, controller)
+            with self._lock:
+                return self._prepared.setdefault(key, (controller, reach))
+
+    def _reach_of(self, row: ModelRow, controller: Any) -> ModelReach | None:
+        if tuple(row.state_columns[:2]) != ("x_mm", "y_mm"):
+            log.warning("model %s has states %s: no position workspace", row.id,
+                        row.state_columns)
             return None
-        with self._lock:
-            if dataset_id in self._workspaces:
-                return self._workspaces[dataset_id]
-        try:
-            workspace = Workspace.from_dataset(self.load_dataset(dataset_id))
-        except (NotFoundError, ConfigError, OSError, ValueError) as e:
-            log.warning("no workspace for dataset %s: %s", dataset_id, e)
-            workspace = None
-        with self._lock:
-            self._workspaces[dataset_id] = workspace
-        return workspace
+        if row.dataset_id is None:
+            log.warning("model %s has no dataset: its rest state is unknown", row.id)
+            return None
+        dataset = self.load_dataset(row.dataset_id)
+        return ModelReach.of(controller, dataset, row.state_columns)
 
-    def default_workspace(self) -> Workspace | None:
-        """The workspace the scene draws: of the active models' dataset, else the newest."""
-        with self.db.session() as s:
-            dataset_id = catalog.workspace_dataset_id(s)
-        return self.workspace(dataset_id)
+    def scene_model(self) -> ModelRow | None:
+        """The model the scene draws by default: the active model of the first controller
+        (in the panel's order) that has one."""
+        active = {m.kind: m for m in self.list_models() if m.is_active}
+        return next((active[METHOD_KINDS[c]] for c in METHODS if METHOD_KINDS[c] in active),
+                    None)
 
-    def check_reachable(self, row: ModelRow, x_mm: float, y_mm: float,
-                        stage_mm: float) -> None:
-        """UnreachableTargetError when the target is outside the model's training data."""
-        if not (math.isfinite(x_mm) and math.isfinite(y_mm) and math.isfinite(stage_mm)):
-            raise ConfigError(f"target ({x_mm}, {y_mm}) or stage {stage_mm} is not finite")
-        workspace = self.workspace(row.dataset_id)
-        if workspace is not None:
-            workspace.check(x_mm, y_mm, stage_mm)
+    def check_reachable(self, row: ModelRow, target: Target, stage_mm: float,
+                        offset_mm: float = 0.0) -> None:
+        """UnreachableTargetError (with the nearest point) when `row`'s model cannot take the
+        tip to `target` with the stage at `stage_mm` and then moved by `offset_mm`."""
+        if not (np.isfinite(stage_mm) and np.isfinite(offset_mm)):
+            raise ConfigError(f"stage {stage_mm} mm or offset {offset_mm} mm is not finite")
+        reach = self.reach(row)
+        if reach is not None:
+            reach.check(target, stage_mm, offset_mm)
+
+    def propose_offset(self, row: ModelRow, target: Target, stage_mm: float) -> StageOffset:
+        """The shared stage-offset rule (controllers.control.stage_offset) for `target`."""
+        reach = self.reach(row)
+        if reach is None:
+            raise ConfigError(f"model {row.id} has no position workspace: set the stage "
+                              "offset by hand")
+        return reach.propose_offset(target, stage_mm,
+                                    (self.limits.stage_min_mm, self.limits.stage_max_mm))

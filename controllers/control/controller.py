@@ -65,6 +65,11 @@ class Controller(ABC):
             self._workspace = self._sample_workspace(rest_state)
         return self._workspace
 
+    def prepare(self, rest_state: np.ndarray) -> None:
+        """Do the once-per-model work now (the workspace; the MPC's QP), not at the first
+        plan, so a trial's first command does not wait for it."""
+        self.workspace(rest_state)
+
     @abstractmethod
     def simulate(self, x0: np.ndarray, pressures_kpa: np.ndarray,
                  u_start_kpa: np.ndarray) -> np.ndarray:

@@ -35,6 +35,9 @@ class MPCController(Controller):
                                   state_samples=self.workspace(rest_state).samples)
         return self._mpc
 
+    def prepare(self, rest_state: np.ndarray) -> None:
+        self.mpc(rest_state)
+
     def simulate(self, x0: np.ndarray, pressures_kpa: np.ndarray,
                  u_start_kpa: np.ndarray) -> np.ndarray:
         return self.model.predict(x0, pressures_kpa)

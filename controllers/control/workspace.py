@@ -130,6 +130,41 @@ class Workspace:
         press = (1 - s[e]) * tri_p[t, corner] + s[e] * tri_p[t, nxt]
         return Location(float(dist[e]), feet[e], state, press)
 
+    def outline(self, dims: tuple[int, int] = (0, 1)) -> np.ndarray:
+        """The image of the pressure box's edge, a closed (4G - 3, 2) polygon in `dims`.
+
+        Any point inside it (even-odd rule) is covered by the surface (a continuous map of
+        a square covers every point its edge winds around), so a point drawn inside this
+        outline is accepted by :meth:`check`.
+        """
+        S = self.states[..., list(dims)]
+        loop = [S[:, 0], S[-1, 1:], S[-2::-1, -1], S[0, -2::-1]]
+        return np.vstack(loop)
+
+    def x_intervals_at(self, y: float) -> np.ndarray:
+        """(I, 2) sorted, merged [x_low, x_high] where the line at state y crosses the
+        surface in (x, y) coordinates (empty when it misses it)."""
+        tri, _, _ = self._triangles((0, 1))
+        ya, yb = tri[..., 1], np.roll(tri[..., 1], -1, axis=1)
+        xa, xb = tri[..., 0], np.roll(tri[..., 0], -1, axis=1)
+        lo, hi = np.minimum(ya, yb), np.maximum(ya, yb)
+        crosses = (lo <= y) & (y <= hi) & (hi > lo)
+        hit = crosses.any(axis=1)
+        if not hit.any():
+            return np.empty((0, 2))
+        crosses, xa, xb, ya, yb = crosses[hit], xa[hit], xb[hit], ya[hit], yb[hit]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_at = np.where(crosses, xa + (y - ya) * (xb - xa) / (yb - ya), np.nan)
+        spans = np.column_stack([np.nanmin(x_at, axis=1), np.nanmax(x_at, axis=1)])
+        spans = spans[np.argsort(spans[:, 0])]
+        merged = [spans[0].copy()]
+        for low, high in spans[1:]:
+            if low <= merged[-1][1]:
+                merged[-1][1] = max(merged[-1][1], high)
+            else:
+                merged.append(np.array([low, high]))
+        return np.array(merged)
+
     def check(self, target: Target) -> np.ndarray:
         """The desired state for `target`, or UnreachableTargetError with the nearest point.
 

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from controllers.control import Controller, Target, run_open_loop_trial
+from controllers.control.stage_offset import intermediate_pose
 from controllers.experiments.common import (
     Attempt,
     AttemptStart,
@@ -68,14 +69,6 @@ class Exp2Outcome:
     files: dict[str, Path] = field(default_factory=dict)
 
 
-def intermediate_pose(controller: Controller, x0: np.ndarray, target: Target
-                      ) -> tuple[Target, bool]:
-    """(the pose at x_w with the target's y and heading, whether it had to be moved)."""
-    where = controller.workspace(x0).locate(np.array([target.y_mm, target.theta_deg]), (1, 2))
-    moved = where.distance > 0.0
-    return Target(float(where.state[0]), float(where.point[0]), float(where.point[1])), moved
-
-
 def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir: Path,
              config: Exp2Config | None = None, phantom: Phantom | None = None,
              progress: Callable[[Attempt], None] | None = None,
@@ -112,7 +105,7 @@ def run_exp2(session: RigSession, controllers: Mapping[str, Controller], out_dir
             for j, start in enumerate(starts, start=1):
                 settle(session, start)
                 x0 = session.measure_pose().as_array(3)
-                aim, moved = intermediate_pose(controller, x0, target)
+                aim, moved = intermediate_pose(controller.workspace(x0), target)
                 offset_mm = target.x_mm - aim.x_mm
                 if not (session.limits.stage_min_mm <= home_mm + offset_mm
                         <= session.limits.stage_max_mm):

@@ -61,19 +61,6 @@ def active_model(session: Session, kind: str) -> ModelRow | None:
     )
 
 
-def workspace_dataset_id(session: Session) -> int | None:
-    """The dataset whose workspace the scene draws: the oldest active model's, else the
-    newest dataset. Ids only, since the scene asks several times a second."""
-    active = session.scalar(
-        select(ModelRow.dataset_id)
-        .where(ModelRow.is_active.is_(True), ModelRow.dataset_id.is_not(None))
-        .order_by(ModelRow.id).limit(1)
-    )
-    if active is not None:
-        return active
-    return session.scalar(select(DatasetRow.id).order_by(DatasetRow.id.desc()).limit(1))
-
-
 def activate_model(session: Session, model_id: int) -> ModelRow:
     """Make `model_id` the active model of its kind (one active model per kind)."""
     row = get_model(session, model_id)

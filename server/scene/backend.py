@@ -74,13 +74,26 @@ class TrialOutcome:
 
 
 @dataclass(frozen=True)
+class TargetCheck:
+    """The server's verdict on a target before it is queued (the same check as the API):
+    whether it is reachable, with which stage offset, why not, and the nearest reachable
+    point (x_mm, y_mm[, theta_deg]) when there is one."""
+
+    reachable: bool
+    stage_offset_mm: float | None
+    message: str
+    nearest: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
 class SceneState:
     """A snapshot of the rig and the job queue for one scene refresh.
 
     ``backbone_mm`` is (K, 2) world-frame points base -> tip on the simulator, None on the
     real rig (the scene then draws a PCC shape through the tracked tip pose).
-    ``workspace_boundary_mm`` is a closed (P, 2) polygon of reachable tip positions with
-    the stage at 0 mm (from the active model or the dataset), or None when unknown.
+    ``workspace_boundary_mm`` is the closed (P, 2) outline of the tip positions the default
+    model can reach, in the world frame with the stage where it is now (the same workspace
+    the API checks targets against), or None when unknown.
     """
 
     connected: bool
@@ -120,6 +133,24 @@ class SceneBackend(Protocol):
         ...
 
     def reset_estop(self) -> None: ...
+
+    def check_target(
+        self,
+        *,
+        target_x_mm: float,
+        target_y_mm: float,
+        target_theta_deg: float | None,
+        controller: str,
+        model_id: int | None,
+        stage_offset_mm: float | None,
+    ) -> TargetCheck:
+        """The API's own check of a target, without queueing anything; ``stage_offset_mm``
+        None asks for the shared offset rule's proposal."""
+        ...
+
+    def workspace_outline(self, model_id: int | None) -> np.ndarray | None:
+        """The outline (P, 2) that `model_id` (None: the default model) reaches now."""
+        ...
 
     def list_controllers(self) -> list[str]: ...
 

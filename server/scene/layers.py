@@ -163,7 +163,7 @@ class SceneLayers:
     ) -> None:
         """Map one snapshot onto the scene; `clicked` is the recent click history."""
         self._update_catheter(state)
-        self._update_workspace(state.workspace_boundary_mm, state.stage_mm)
+        self._update_workspace(state.workspace_boundary_mm)
         self.show_target(target)
         self._update_clicked(clicked)
         job = state.active_job
@@ -202,15 +202,16 @@ class SceneLayers:
         self._tip.points = _heading_segment(pts[-1, 0], pts[-1, 1], theta, 1.5)
         self._tip.visible = True
 
-    def _update_workspace(self, boundary: np.ndarray | None, stage_mm: float) -> None:
-        """Draw the boundary where the tip can reach now: shifted along x by the stage."""
-        if not self._changed("workspace", (boundary, stage_mm)):
+    def _update_workspace(self, boundary: np.ndarray | None) -> None:
+        """Draw the outline the default model reaches now (world frame, from the backend:
+        the workspace the API checks targets against)."""
+        if not self._changed("workspace", boundary):
             return
         if boundary is None or len(boundary) < 3:
             self._workspace.visible = False
             return
-        shifted = np.asarray(boundary, dtype=float)[:, :2] + np.array([stage_mm, 0.0])
-        self._workspace.points = _polyline_segments(_lift(shifted, 0.1), closed=True)
+        outline = np.asarray(boundary, dtype=float)[:, :2]
+        self._workspace.points = _polyline_segments(_lift(outline, 0.1), closed=True)
         self._workspace.visible = True
 
     def _update_clicked(self, clicked: tuple[TargetPose, ...]) -> None:

@@ -22,7 +22,7 @@ def test_click_in_the_scene_runs_a_trial_that_the_dashboard_shows(browser, tmp_p
             page.locator("text=#1 (active)").first.wait_for(state="attached", timeout=TIMEOUT_MS)
             # Aim the browser's camera at the middle of the workspace: a click at the canvas
             # centre then comes back as a ray that the server intersects with z = 0 there.
-            x_mm, y_mm = console.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
+            x_mm, y_mm = console.state.workspace_outline(None)[:-1].mean(axis=0)
             (client,) = console.state.scene.server.get_clients().values()
             client.camera.position = (float(x_mm) - 10.0, float(y_mm) - 30.0, 150.0)
             client.camera.look_at = (float(x_mm), float(y_mm), 0.0)  # after the position

@@ -16,13 +16,15 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 from fastapi.testclient import TestClient
 
+from controllers.control import Workspace
 from hardware.errors import EStopLatchedError, RigBusyError, UnreachableTargetError
 from hardware.limits import SafetyLimits
 from hardware.pose import Pose
@@ -46,6 +48,7 @@ class FakeSession:
 
     is_simulated = True
     n_inputs = 2
+    config = SimpleNamespace(control_period_s=0.5)
 
     def __init__(self) -> None:
         self.limits = SafetyLimits()
@@ -189,10 +192,28 @@ class FakeResult:
 
 @dataclass
 class FakeController:
+    """The toy plant's inverse; its workspace is the toy plant's real one (a static map)."""
+
     method: str
     model: FakeModel
     limits: SafetyLimits
     control_period_s: float = 0.5
+    prepared_from: list[np.ndarray] = field(default_factory=list)
+
+    def prepare(self, rest_state: np.ndarray) -> None:
+        self.prepared_from.append(np.asarray(rest_state))
+
+    def workspace(self, rest_state: np.ndarray) -> Workspace:
+        if not hasattr(self, "_workspace"):
+            n = len(self.model.state_columns_)
+
+            def settled(p_kpa: np.ndarray) -> np.ndarray:
+                return np.array([toy_pose(p, 0.0).as_array(n) for p in p_kpa])
+
+            low, high = self.limits.min_pressure_kpa, self.limits.max_pressure_kpa
+            self._workspace = Workspace.from_steady_state_map(settled, np.full(2, low),
+                                                              np.full(2, high))
+        return self._workspace
 
     def pressures_for(self, target: FakeTarget) -> np.ndarray:
         """Invert the toy plant for y (x follows), clipped to the limits."""
@@ -324,15 +345,26 @@ class Console:
         return job["result"]["model_id"]
 
 
+def real_controllers_toolkit(fakes: FakeToolkit) -> Toolkit:
+    """The fake rig with the real models, controllers and planner (no torch kinds)."""
+    from controllers.control import Target, build_controller, run_open_loop_trial
+    from controllers.models.artifact import load_model, save_model
+    from controllers.training import train_model
+
+    return replace(fakes.toolkit(), train_model=train_model, save_model=save_model,
+                   load_model=load_model, build_controller=build_controller,
+                   make_target=Target, run_trial=run_open_loop_trial)
+
+
 @contextmanager
 def running_console(tmp_path: Path, fakes: FakeToolkit | None = None,
-                    experiments: dict[str, ExperimentSpec] | None = None, **overrides: Any
-                    ) -> Iterator[Console]:
+                    experiments: dict[str, ExperimentSpec] | None = None,
+                    toolkit: Toolkit | None = None, **overrides: Any) -> Iterator[Console]:
     session = FakeSession()
     fakes = fakes or FakeToolkit()
     settings = make_settings(tmp_path, **overrides)
     app = create_app(settings, open_rig=lambda _config: session,
-                     toolkit=fakes.toolkit(experiments))
+                     toolkit=toolkit or fakes.toolkit(experiments))
     headers = {"Authorization": f"Bearer {TOKEN}"} if settings.api_token else {}
     with TestClient(app) as client:
         yield Console(client, session, fakes, headers)

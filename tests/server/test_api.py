@@ -28,7 +28,7 @@ API = "/api/v1"
 
 def inside(console) -> dict:
     """A target at the centroid of the workspace hull (reachable)."""
-    polygon = console.state.registry.default_workspace().polygon_mm[:-1]
+    polygon = console.state.workspace_outline(None)[:-1]
     x, y = polygon.mean(axis=0)
     return {"x_mm": float(x), "y_mm": float(y)}
 

@@ -23,7 +23,7 @@ def held(tmp_path: Path):
 
 
 def target(console) -> dict:
-    x, y = console.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
+    x, y = console.state.workspace_outline(None)[:-1].mean(axis=0)
     return {"target": {"x_mm": float(x), "y_mm": float(y)}, "controller": "ssm"}
 
 

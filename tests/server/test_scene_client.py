@@ -268,7 +268,7 @@ def test_click_and_go_on_the_real_app_stores_the_trial(tmp_path):
     with running_console(tmp_path, scene_enabled=True, viser_port=0) as app:
         app.train(app.collect(), kind="ssm")
         scene = app.state.scene
-        x_mm, y_mm = app.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
+        x_mm, y_mm = app.state.workspace_outline(None)[:-1].mean(axis=0)
         client = VisClient(scene.port)
         try:
             client.send(camera_message(scene))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
@@ -24,7 +24,9 @@ class JobCreate(StrictModel):
     controller: ControllerName
     model_id: int | None = Field(None, description="default: the controller's active model")
     imaging_budget: int = Field(0, ge=0, le=50, description="extra camera images allowed")
-    stage_offset_mm: float = Field(0.0, ge=-100.0, le=100.0, description="stage move, mm")
+    stage_offset_mm: Annotated[float, Field(ge=-100.0, le=100.0)] | Literal["auto"] = Field(
+        0.0, description="stage move after the bending, mm; \"auto\": the smallest move that "
+                    "brings the target into the model's workspace (Exp 2's rule for a pose)")
     steps: int | None = Field(None, ge=1, le=400, description="plan length; default setting")
 
 
