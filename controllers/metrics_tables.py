@@ -58,6 +58,29 @@ class Table2Row(BaseModel):
     mean_time_s: float | None
 
 
+class TrialCountRow(BaseModel):
+    """Every ended trial of one controller and model (interactive trials, the console's
+    summary): how many, how they ended, and the position errors of those that succeeded.
+
+    The success rate is succeeded / (succeeded + failed): a trial the operator cancelled
+    says nothing about the controller, so it is counted but not rated.
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    controller: str
+    model_id: int | None
+    model_name: str | None
+    n_trials: int
+    n_succeeded: int
+    n_failed: int
+    n_cancelled: int
+    success_rate_pct: float | None
+    avg_mm: float | None
+    std_mm: float | None
+    max_mm: float | None
+
+
 def _errors(values: Iterable[float], name: str) -> np.ndarray:
     arr = np.asarray(list(values), dtype=float)
     if arr.size == 0:
@@ -99,6 +122,27 @@ def table2_row(
         orientation_std_deg=None if o is None else float(o.std()),
         mean_time_s=None if t is None else float(t.mean()),
     )
+
+
+def trial_count_row(controller: str, model_id: int | None, model_name: str | None,
+                    statuses: Sequence[str],
+                    position_errors_mm: Sequence[float | None]) -> TrialCountRow:
+    """One row of the interactive-trials table; errors count where the trial succeeded."""
+    if len(statuses) != len(position_errors_mm):
+        raise MetricsInputError("one position error (or None) per trial status is needed")
+    counts = {s: sum(1 for x in statuses if x == s) for s in ("succeeded", "failed",
+                                                             "cancelled")}
+    rated = counts["succeeded"] + counts["failed"]
+    e = _optional([err for s, err in zip(statuses, position_errors_mm, strict=True)
+                   if s == "succeeded"], "position errors")
+    return TrialCountRow(
+        controller=controller, model_id=model_id, model_name=model_name,
+        n_trials=len(statuses), n_succeeded=counts["succeeded"], n_failed=counts["failed"],
+        n_cancelled=counts["cancelled"],
+        success_rate_pct=None if rated == 0 else 100.0 * counts["succeeded"] / rated,
+        avg_mm=None if e is None else float(e.mean()),
+        std_mm=None if e is None else float(e.std()),
+        max_mm=None if e is None else float(e.max()))
 
 
 def format_table1(rows: Sequence[Table1Row]) -> str:

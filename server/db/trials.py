@@ -104,6 +104,13 @@ def finished_trials(session: Session, where: TrialFilter) -> list[TrialRow]:
     return list(session.scalars(query.order_by(TrialRow.id)))
 
 
+def ended_interactive_trials(session: Session) -> list[TrialRow]:
+    """Trials outside any experiment that are no longer running, oldest first."""
+    query = select(TrialRow).where(TrialRow.experiment.is_(None),
+                                   TrialRow.status != "running")
+    return list(session.scalars(query.order_by(TrialRow.id)))
+
+
 def latest_finished(session: Session) -> TrialRow | None:
     """The newest trial that is no longer running."""
     query = select(TrialRow).where(TrialRow.status != "running").order_by(TrialRow.id.desc())

@@ -20,6 +20,7 @@ from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import PlainTextResponse
 from fastapi.staticfiles import StaticFiles
 
+from controllers.metrics_tables import trial_count_row
 from server.api.schemas import (
     ControllerPublic,
     HealthPublic,
@@ -162,6 +163,12 @@ def build_app(api: DashboardApi) -> FastAPI:
         return [Table2Row(controller="pcc", n_trials=5, position_avg_mm=3.21,
                           position_std_mm=1.0, orientation_avg_deg=4.56,
                           orientation_std_deg=2.0, mean_time_s=12.3).model_dump()]
+
+    @app.get("/api/v1/summary/interactive")
+    def interactive() -> list[dict]:
+        return [trial_count_row("nnkm", 1, "nink-default",
+                                ["succeeded", "succeeded", "failed", "cancelled"],
+                                [1.0, 2.0, None, None]).model_dump()]
 
     @app.get("/api/v1/health")
     def health() -> dict:

@@ -112,3 +112,6 @@ def test_summary_shows_table_one_and_two(page, dashboard_api):
     assert t1 == ["nnkm", "3", "1.23", "0.50", "2.00", "66.7", "100.0"]
     t2 = page.locator("#table2 tr[data-controller=pcc]").inner_text().split("\t")
     assert t2 == ["pcc", "5", "3.21", "1.00", "4.56", "2.00", "12.3"]
+    row = page.locator("#interactive tr[data-controller=nnkm]").inner_text().split("\t")
+    assert row == ["nnkm", "nink-default #1", "4", "2", "1", "1", "66.7", "1.50", "0.50",
+                   "2.00"]

@@ -438,3 +438,20 @@ def test_stream_carries_job_progress_and_samples_as_they_happen(ready):
         submitter.join()
     assert {"job", "sample", "trial"} <= set(seen)
     assert seen.index("sample") < len(seen) - 1 - seen[::-1].index("trial")
+
+
+def test_the_summary_counts_every_interactive_trial(ready):
+    console, _, model_id = ready
+    errors = [run_trial(console)["result"]["position_error_mm"] for _ in range(2)]
+    r = console.post(f"{API}/jobs", json={"target": {**inside(console), "theta_deg": 85.0},
+                                          "controller": "ssm"})
+    assert console.wait_job(r.json()["id"])["state"] == "failed"
+    assert console.client.get(f"{API}/summary/table1").json() == []  # no exp1 trials
+    (row,) = console.client.get(f"{API}/summary/interactive").json()
+    assert (row["controller"], row["model_id"], row["model_name"]) == ("ssm", model_id,
+                                                                        "ssm-d1-s0")
+    assert (row["n_trials"], row["n_succeeded"], row["n_failed"], row["n_cancelled"]) == \
+        (3, 2, 1, 0)
+    assert row["success_rate_pct"] == pytest.approx(200.0 / 3)
+    assert row["avg_mm"] == pytest.approx(sum(errors) / 2)
+    assert row["max_mm"] == pytest.approx(max(errors))

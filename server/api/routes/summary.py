@@ -1,4 +1,5 @@
-"""Table I / Table II aggregates per controller, the numbers the experiment reports print."""
+"""Table I / Table II aggregates per controller, the numbers the experiment reports print,
+and every interactive trial per controller and model."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from collections import defaultdict
 
 from fastapi import APIRouter
 
-from controllers.metrics_tables import table1_row, table2_row
+from controllers.metrics_tables import TrialCountRow, table1_row, table2_row, trial_count_row
 from server.api.deps import ConsoleDep
 from server.api.schemas import Table1Row, Table2Row
 from server.db import trials as trial_store
@@ -40,3 +41,19 @@ def table2(console: ConsoleDep, experiment: str | None = "exp2") -> list[Table2R
                        [r.orientation_error_deg for r in rows],
                        [r.time_to_stable_s for r in rows])
             for c, rows in _by_controller(console, experiment or None).items()]
+
+
+@router.get("/interactive", response_model=list[TrialCountRow])
+def interactive(console: ConsoleDep) -> list[TrialCountRow]:
+    """Every ended trial outside the experiments, per controller and model: the count, how
+    they ended, the success rate and AVG / STD / MAX position error of the succeeded."""
+    with console.db.session() as s:
+        rows = trial_store.ended_interactive_trials(s)
+    names = {m.id: m.name for m in console.registry.list_models()}
+    groups: dict[tuple[str, int | None], list[TrialRow]] = defaultdict(list)
+    for row in rows:
+        groups[(row.controller, row.model_id)].append(row)
+    return [trial_count_row(controller, model_id, names.get(model_id),
+                            [r.status for r in group], [r.position_error_mm for r in group])
+            for (controller, model_id), group in sorted(
+                groups.items(), key=lambda item: (item[0][0], item[0][1] or 0))]
