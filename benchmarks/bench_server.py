@@ -32,10 +32,10 @@ from typing import Any
 
 import numpy as np
 from fastapi.testclient import TestClient
+from matplotlib.path import Path as PolygonPath
 
 from controllers.control import METHOD_KINDS, METHODS, Target, build_controller
 from controllers.control.reach import ModelReach
-from hardware.dataset import Dataset
 from server.app import ConsoleState, create_app
 from server.settings import Settings
 from server.worker import Toolkit
@@ -73,6 +73,18 @@ def _timed(call: Callable[[], Any], repeats: int = PROFILE_REPEATS) -> list[floa
         call()
         times.append(time.perf_counter() - started)
     return times
+
+
+def _targets_inside(outline: np.ndarray, count: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+    path = PolygonPath(outline)
+    low, high = outline.min(axis=0), outline.max(axis=0)
+    found = []
+    while len(found) < count:
+        xy = rng.uniform(low, high)
+        if path.contains_point(xy):
+            found.append(xy)
+    return np.array(found)
 
 
 def _latencies(client: TestClient, controller: str, targets: np.ndarray
@@ -147,13 +159,14 @@ def main() -> None:
             r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
             dataset_id = _wait(client, r.json()["id"])["result"]["dataset_id"]
             _train_all(client, dataset_id)
-            folder = console.registry.get_dataset(dataset_id).path
-            xy = Dataset.load(folder).states[:, :2]
-            rng = np.random.default_rng(np.random.SeedSequence(0))
-            targets = xy[rng.choice(len(xy), TRIALS, replace=False)]
-            for controller in METHODS:
-                per_job[controller] = _latencies(client, controller, targets)
-                profiles[controller] = _profile(console, controller, Target(*targets[0]))
+            targets = {}
+            for seed, controller in enumerate(METHODS):
+                row = console.registry.resolve(controller, None)
+                targets[controller] = _targets_inside(
+                    console.workspace_outline(row.id), TRIALS, seed)
+                per_job[controller] = _latencies(client, controller, targets[controller])
+                profiles[controller] = _profile(console, controller,
+                                                Target(*targets[controller][0]))
             started = time.perf_counter()
             for _ in range(HEALTH_READS):
                 client.get(f"{API}/health")
@@ -163,7 +176,7 @@ def main() -> None:
         with TestClient(create_app(settings, toolkit=toolkit)) as client:
             holder["console"] = client.app.state.console
             for controller in METHODS:
-                cached[controller] = _latencies(client, controller, targets)
+                cached[controller] = _latencies(client, controller, targets[controller])
     _report(per_job, cached, profiles, health_ms)
 
 

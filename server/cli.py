@@ -14,10 +14,14 @@ import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "collect": ("server.commands.collect", "collect a dataset through the rig session"),
+    "import": ("server.commands.import_csv", "import a CSV recorded elsewhere as a dataset"),
     "train": ("server.commands.train", "train a model from a dataset"),
     "evaluate": ("server.commands.evaluate", "evaluate models on held-out data (Fig. 5)"),
     "experiment": ("server.commands.experiment", "run Exp 1 or Exp 2 (Tables I and II)"),
     "serve": ("server.commands.serve", "start the operator console"),
+    "rig-check": ("server.commands.rig_check", "check a rig: vent, pressure steps, leak, "
+                  "stage, camera, serial"),
+    "calibrate": ("server.commands.calibrate", "calibrate the camera from a chessboard"),
 }
 
 

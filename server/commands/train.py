@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hardware.dataset import Dataset
+from hardware.dataset import TRIAL_COLUMN, Dataset
+from hardware.errors import ConfigError
 
 STATE_SETS = {"pose": ("x_mm", "y_mm", "theta_deg"), "position": ("x_mm", "y_mm")}
 
@@ -17,8 +18,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=Path, required=True, help="dataset folder")
     parser.add_argument("--kind", choices=[*MODEL_KINDS, "all"], default="nink")
     parser.add_argument("--preset", choices=list(PRESETS), default="fast")
-    parser.add_argument("--states", choices=list(STATE_SETS), default="pose",
-                        help="pose (x, y, theta) or position (x, y)")
+    parser.add_argument("--states", default="pose",
+                        help="pose (x, y, theta), position (x, y), or comma-separated state "
+                             "columns of the dataset (e.g. x_mm,y_mm,bend_deg)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--horizon", type=int, default=None, help="R of the R-step loss")
     parser.add_argument("--max-epochs", type=int, default=None,
@@ -28,6 +30,22 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="folder; each model goes to OUT/<kind>")
 
 
+def state_columns(choice: str, dataset: Dataset) -> tuple[str, ...]:
+    """The states to train on: a named set, or any columns of the dataset that are not its
+    inputs or its trial column."""
+    columns = STATE_SETS.get(choice) or tuple(c.strip() for c in choice.split(",")
+                                              if c.strip())
+    unknown = [c for c in columns if c not in dataset.columns]
+    if not columns or unknown:
+        raise ConfigError(f"--states {choice!r}: {unknown or 'no columns'} not in the "
+                          f"dataset's columns {list(dataset.columns)}; or use "
+                          f"{' or '.join(STATE_SETS)}")
+    reserved = [c for c in columns if c in dataset.input_columns or c == TRIAL_COLUMN]
+    if reserved:
+        raise ConfigError(f"--states {choice!r}: {reserved} are inputs or the trial column")
+    return columns
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -35,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from controllers.training import MODEL_KINDS, TrainProgress, train_model
 
     dataset = Dataset.load(args.dataset)
+    states = state_columns(args.states, dataset)
     kinds = MODEL_KINDS if args.kind == "all" else (args.kind,)
     overrides: dict[str, object] = {}
     if args.horizon is not None:
@@ -54,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
                 bar.set_postfix_str(f"train {p.train_loss:.2e} val {val}")
 
             model, report = train_model(kind, dataset, preset=args.preset, seed=args.seed,
-                                        state_columns=STATE_SETS[args.states],
+                                        state_columns=states,
                                         progress=progress, **overrides)
         folder = save_model(model, args.out / kind)
         report.plot_curve(folder / "training_curve.png")

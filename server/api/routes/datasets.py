@@ -12,20 +12,14 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, status
 
-from hardware.dataset import Dataset
 from hardware.errors import DatasetError
+from server import dataset_import
 from server.api.deps import ConsoleDep, OperatorDep
 from server.api.routes.jobs import job_public
 from server.api.schemas import DatasetCollect, DatasetPublic, JobPublic
+from server.dataset_import import NAME_PATTERN, check_size, parse_columns
 
 router = APIRouter(prefix="/datasets", tags=["datasets"])
-
-MAX_CSV_BYTES = 64 * 1024 * 1024
-NAME_PATTERN = r"^[\w.-]+$"
-
-
-def _columns(text: str) -> list[str]:
-    return [c.strip() for c in text.split(",") if c.strip()]
 
 
 @router.get("", response_model=list[DatasetPublic])
@@ -54,16 +48,16 @@ async def import_dataset(
     input_columns: Annotated[str, Query(description="comma-separated")] = "p1_cmd_kpa,p2_cmd_kpa",
     state_columns: Annotated[str, Query(description="comma-separated")] = "x_mm,y_mm,theta_deg",
 ) -> DatasetPublic:
-    """Import a CSV body (header row + numbers, with a 'trial' column)."""
+    """Import a CSV body (header row + numbers, with a 'trial' column); `catheter import` is
+    the command-line twin (the same validation, server/dataset_import.py)."""
     body = await request.body()
     if not body:
         raise DatasetError("the request body is empty: send the CSV as text/csv")
-    if len(body) > MAX_CSV_BYTES:
-        raise DatasetError(f"the CSV is {len(body)} bytes; at most {MAX_CSV_BYTES} are accepted")
+    check_size(len(body))
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"{name}.csv"
         path.write_bytes(body)
-        dataset = Dataset.import_csv(path, _columns(input_columns), _columns(state_columns),
-                                     source=f"api import by {operator}")
-    row = console.registry.add_dataset(dataset, name, "imported", operator)
+        row = dataset_import.import_dataset(
+            console.registry, path, name, parse_columns(input_columns),
+            parse_columns(state_columns), operator, source=f"api import by {operator}")
     return DatasetPublic.model_validate(row)

@@ -1,0 +1,44 @@
+"""The console's store and registry for a command that runs beside (or without) the server.
+
+The commands that add something the console should list (`catheter import`) open the same
+database and data folder the server uses (settings ``data_dir`` and ``database_url``, from
+``CATHETER_*`` variables, ``--env-file`` or ``--data-dir``), migrated to head.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from server.db import migrate
+from server.db.engine import Database
+from server.registry import ModelRegistry
+from server.settings import Settings, load_settings
+
+
+def add_store_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env-file", type=Path, default=None,
+                        help="the console's settings file (dotenv format)")
+    parser.add_argument("--data-dir", type=Path, default=None,
+                        help="the console's data folder (default: its setting, data)")
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    overrides = {} if args.data_dir is None else {"data_dir": args.data_dir}
+    return load_settings(args.env_file, **overrides)
+
+
+@contextmanager
+def open_registry(settings: Settings) -> Iterator[ModelRegistry]:
+    """The console's registry on its migrated database; disposed on the way out."""
+    from server.worker import Toolkit
+
+    db = Database.from_url(settings.resolved_database_url)
+    try:
+        migrate.upgrade(db.engine)
+        toolkit = Toolkit()
+        yield ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model)
+    finally:
+        db.dispose()
