@@ -100,6 +100,7 @@ async function main() {
     document.getElementById("facts").replaceChildren(...facts(trial));
     document.getElementById("provenance").textContent = JSON.stringify(trial.provenance, null, 2);
     document.getElementById("csv-link").href = apiUrl(`trials/${trial.id}/samples.csv`);
+    document.getElementById("mcap-link").href = apiUrl(`trials/${trial.id}/export.mcap`);
     const samples = [...(trial.samples || [])].sort((a, b) => a.seq - b.seq);
     drawTrajectory(trial, samples);
     drawError(trial, samples);

@@ -1,15 +1,18 @@
-"""Trials: list with filters and paging, one trial with its time series, CSV export."""
+"""Trials: list with filters and paging, one trial with its time series, CSV and MCAP
+export."""
 
 from __future__ import annotations
 
 import csv
 import io
 from datetime import datetime
+from functools import lru_cache
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 
+from controllers.phantom import Phantom, load_phantom
 from server.api.deps import ConsoleDep
 from server.api.schemas import Page, PosePublic, TrialDetail, TrialPublic, TrialSamplePublic
 from server.db import trials as trial_store
@@ -140,3 +143,23 @@ def export_samples(trial_id: int, console: ConsoleDep) -> Response:
                   x.predicted_theta_deg, x.measured_x_mm, x.measured_y_mm,
                   x.measured_theta_deg] for x in row.samples]
     return _csv(SAMPLE_CSV_COLUMNS, table, f"trial-{trial_id}.csv")
+
+
+@lru_cache(maxsize=1)
+def _phantom() -> Phantom:
+    return load_phantom()
+
+
+@router.get("/{trial_id}/export.mcap", response_class=Response,
+            responses={200: {"content": {"application/octet-stream": {}}}})
+def export_mcap(trial_id: int, console: ConsoleDep) -> Response:
+    """One trial as MCAP for Foxglove: tip pose, pressures commanded and measured, stage,
+    plan, target and the phantom as typed channels (docs/console.md)."""
+    from server.trial_mcap import write_trial_mcap
+
+    buf = io.BytesIO()
+    with console.db.session() as s:
+        write_trial_mcap(trial_store.get_trial(s, trial_id, with_samples=True), _phantom(), buf)
+    return Response(buf.getvalue(), media_type="application/octet-stream",
+                    headers={"Content-Disposition":
+                             f'attachment; filename="trial-{trial_id}.mcap"'})
