@@ -115,3 +115,57 @@ def test_summary_shows_table_one_and_two(page, dashboard_api):
     row = page.locator("#interactive tr[data-controller=nnkm]").inner_text().split("\t")
     assert row == ["nnkm", "nink-default #1", "4", "2", "1", "1", "66.7", "1.50", "0.50",
                    "2.00"]
+
+
+def _range(page, selector: str, axis: str = "x") -> list[float]:
+    text = page.get_attribute(f"{selector} svg.plot", f"data-{axis}-range")
+    return [float(v) for v in text.split(",")]
+
+
+def test_trial_plots_zoom_pan_and_show_values_on_hover(page, dashboard_api):
+    page.goto(f"{dashboard_api.base_url}/dashboard/trial.html?id=2", timeout=TIMEOUT_MS)
+    page.wait_for_selector("body[data-ready=true]", timeout=TIMEOUT_MS)
+    plot = "#error-plot"
+    # Hover over the first measured point: its values appear beside it.
+    point = page.locator(f"{plot} g[data-series='measured'] circle").first
+    box = point.bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    tooltip = page.locator(f"{plot} .plot-tooltip")
+    tooltip.wait_for(state="visible", timeout=TIMEOUT_MS)
+    assert tooltip.inner_text().startswith("measured: time (s) ")
+    assert "error (mm)" in tooltip.inner_text()
+
+    home = _range(page, plot)
+    frame = page.locator(f"{plot} svg.plot").bounding_box()
+    cx, cy = frame["x"] + frame["width"] / 2, frame["y"] + frame["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.wheel(0, -300)  # zoom in around the pointer
+    page.wait_for_function(f"document.querySelector('{plot} svg.plot').dataset.xRange "
+                           f"!== '{','.join(f'{v:.3f}' for v in home)}'", timeout=TIMEOUT_MS)
+    zoomed = _range(page, plot)
+    assert zoomed[1] - zoomed[0] < 0.9 * (home[1] - home[0])
+    assert zoomed[0] > home[0] and zoomed[1] < home[1]
+
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 60, cy, steps=4)  # drag right: the view moves left
+    page.mouse.up()
+    panned = _range(page, plot)
+    assert panned[0] < zoomed[0] and panned[1] - panned[0] == pytest.approx(
+        zoomed[1] - zoomed[0], rel=1e-3)
+
+    page.dblclick(f"{plot} svg.plot")
+    assert _range(page, plot) == pytest.approx(home, abs=1e-3)
+    page.click(f"{plot} .plot-tools button[aria-label='zoom in']")
+    assert _range(page, plot)[1] - _range(page, plot)[0] < home[1] - home[0]
+    page.click(f"{plot} .plot-tools button[aria-label^='show everything']")
+    assert _range(page, plot) == pytest.approx(home, abs=1e-3)
+    # The trajectory keeps one mm as long on x as on y while zooming.
+    traj = "#trajectory-plot"
+    before = _range(page, traj), _range(page, traj, "y")
+    page.click(f"{traj} .plot-tools button[aria-label='zoom in']")
+    after = _range(page, traj), _range(page, traj, "y")
+    ratio = lambda r: (r[0][1] - r[0][0]) / (r[1][1] - r[1][0])  # noqa: E731
+    assert ratio(after) == pytest.approx(ratio(before), rel=1e-6)
+    assert page.js_errors == []
+    assert page.get_attribute("#mcap-link", "href").endswith("/api/v1/trials/2/export.mcap")
