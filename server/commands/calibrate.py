@@ -62,8 +62,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"lens model: board found in {lens.views_used} of {lens.views_given} frames, "
               f"reprojection RMS {lens.rms_px:.3f} px; fx {camera_matrix[0, 0]:.1f}, "
               f"fy {camera_matrix[1, 1]:.1f} px")
-    board_frame = (next(_read_images([args.board_image])) if args.board_image
-                   else next(_live_frames(args, 1)))
+    if args.board_image:
+        board_frame = next(_read_images([args.board_image]))
+    else:
+        print(f"lay the board flat on the table, first inner corner at {origin} mm; the "
+              f"frame is taken in {args.interval_s:.0f} s", flush=True)
+        time.sleep(args.interval_s)
+        (board_frame,) = _live_frames(args, 1)
     calibration = calibrate_from_board(board_frame, board, camera_matrix, dist_coeffs)
     calibration.save(args.out)
     print(f"table homography: reprojection RMS {calibration.reprojection_error_px:.3f} px "
@@ -84,7 +89,7 @@ def _read_images(paths: list[Path]) -> Iterator[np.ndarray]:
         yield frame
 
 
-def _live_frames(args: argparse.Namespace, count: int) -> Iterator[np.ndarray]:
+def _live_frames(args: argparse.Namespace, count: int) -> list[np.ndarray]:
     from hardware.camera import OpenCVFrameSource
     from hardware.errors import ConfigError
 
@@ -92,10 +97,12 @@ def _live_frames(args: argparse.Namespace, count: int) -> Iterator[np.ndarray]:
         raise ConfigError("give images (--lens-images, --board-image) or --camera for live "
                           "captures")
     source = int(args.camera) if str(args.camera).isdigit() else args.camera
+    frames = []
     with OpenCVFrameSource(source) as camera:
         for k in range(count):
             if count > 1:
                 print(f"frame {k + 1} of {count}: hold the board still", flush=True)
-            yield camera.read()
+            frames.append(camera.read())
             if k + 1 < count:
                 time.sleep(args.interval_s)
+    return frames
