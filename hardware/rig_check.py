@@ -114,6 +114,15 @@ class _Checks:
                 and self.s.now_s() - started < self.c.max_settle_s:
             self.s.wait_s(self.c.sample_s)
 
+    def _pressurise(self) -> float:
+        """Both chambers to the step level, held for one step window; the level, kPa."""
+        level = min(self.c.step_kpa, self.s.limits.max_pressure_kpa)
+        self.s.set_pressures_kpa(np.full(self.s.n_inputs, level))
+        settle_until = self.s.now_s() + self.c.step_window_s
+        while self.s.now_s() < settle_until:
+            self.s.wait_s(self.c.sample_s)
+        return level
+
     def _wait_stage(self) -> float:
         """Wait while the stage moves; the seconds it took."""
         started = self.s.now_s()
@@ -179,11 +188,7 @@ class _Checks:
 
     def hold(self) -> CheckRow:
         c = self.c
-        level = min(c.step_kpa, self.s.limits.max_pressure_kpa)
-        self.s.set_pressures_kpa(np.full(self.s.n_inputs, level))
-        settle_until = self.s.now_s() + c.step_window_s
-        while self.s.now_s() < settle_until:
-            self.s.wait_s(c.sample_s)
+        level = self._pressurise()
         first = self.s.read_pressures_kpa()
         end = self.s.now_s() + c.hold_s
         while self.s.now_s() < end:
@@ -242,11 +247,7 @@ class _Checks:
 
     def vent(self) -> CheckRow:
         c = self.c
-        level = min(c.step_kpa, self.s.limits.max_pressure_kpa)
-        self.s.set_pressures_kpa(np.full(self.s.n_inputs, level))
-        settle_until = self.s.now_s() + c.step_window_s
-        while self.s.now_s() < settle_until:
-            self.s.wait_s(c.sample_s)
+        self._pressurise()
         before = float(np.max(self.s.read_pressures_kpa()))
         self.s.vent()
         started = self.s.now_s()
