@@ -16,6 +16,7 @@ pytest.importorskip("controllers.control")
 pytest.importorskip("controllers.training")
 pytest.importorskip("controllers.models.artifact")
 
+from controllers.control import Target  # noqa: E402
 from hardware.dataset import Dataset  # noqa: E402
 from server.app import create_app  # noqa: E402
 from server.settings import Settings  # noqa: E402
@@ -97,3 +98,32 @@ def test_exp1_runs_as_a_job_and_its_table_matches_the_report(tmp_path):
         (row,) = client.get(f"{API}/summary/table1").json()
         report = (tmp_path / "experiments" / f"exp1-job{job['id']}" / "report.md").read_text()
         assert f"| ssm | 6 | {row['avg_mm']:.2f} | {row['std_mm']:.2f} |" in report
+
+
+def test_phantom_target_t3_gets_the_shared_offset_rule_before_it_is_queued(tmp_path):
+    """Issue 12: T3 lies beyond the bending workspace; the auto offset (Exp 2's
+    intermediate-pose rule) makes it reachable for the API's check. That the trial then
+    lands within 3 mm needs the worker to plan in the model frame (phase 2)."""
+    from controllers.phantom import load_phantom
+
+    settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off")
+    with TestClient(create_app(settings)) as client:
+        r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
+        dataset_id = wait(client, r.json()["id"])["result"]["dataset_id"]
+        r = client.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": "pcc",
+                                                     "activate": True})
+        assert wait(client, r.json()["id"])["state"] == "succeeded"
+        t3 = next(t for t in load_phantom().targets if t.id == 3)
+        console = client.app.state.console
+        fixed = console.check_target(target_x_mm=t3.x_mm, target_y_mm=t3.y_mm,
+                                     target_theta_deg=t3.theta_deg, controller="pcc",
+                                     model_id=None, stage_offset_mm=0.0)
+        assert not fixed.reachable and "outside" in fixed.message
+        auto = console.check_target(target_x_mm=t3.x_mm, target_y_mm=t3.y_mm,
+                                    target_theta_deg=t3.theta_deg, controller="pcc",
+                                    model_id=None, stage_offset_mm=None)
+        assert auto.reachable, auto.message
+        assert 0.0 < auto.stage_offset_mm <= settings.limits.stage_max_mm
+        row = console.registry.resolve("pcc", None)
+        console.registry.check_reachable(row, Target(t3.x_mm, t3.y_mm, t3.theta_deg),
+                                         stage_mm=0.0, offset_mm=auto.stage_offset_mm)
