@@ -17,6 +17,8 @@ PUBLIC_HARDWARE = {
     "hardware.errors",
     "hardware.collect",
     "hardware.version",
+    "hardware.rig_check",  # bring-up checks through the session, like collect
+    "hardware.camera",  # calibration and frame sources, for `catheter calibrate`
 }
 
 

@@ -12,6 +12,7 @@ from hardware.camera.calibration import (
     calibrate_from_board,
 )
 from hardware.camera.frames import FrameError, FrameSource, OpenCVFrameSource, check_frame
+from hardware.camera.lens import LensModel, calibrate_lens
 from hardware.camera.tracker import (
     MARKER_NAMES,
     HsvRange,
@@ -29,11 +30,13 @@ __all__ = [
     "FrameError",
     "FrameSource",
     "HsvRange",
+    "LensModel",
     "MarkerGeometryError",
     "MarkerNotVisibleError",
     "MarkerSpec",
     "MarkerTracker",
     "OpenCVFrameSource",
     "calibrate_from_board",
+    "calibrate_lens",
     "check_frame",
 ]

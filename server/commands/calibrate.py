@@ -40,8 +40,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hardware.camera import BoardSpec, CameraCalibration, calibrate_from_board
-    from hardware.camera.lens import calibrate_lens
+    from hardware.camera import BoardSpec, CameraCalibration, calibrate_from_board, calibrate_lens
     from hardware.errors import ConfigError
 
     try:
