@@ -10,7 +10,6 @@ reads and writes run in the thread pool.
 from __future__ import annotations
 
 import shutil
-import uuid
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, status
@@ -19,17 +18,15 @@ from starlette.concurrency import run_in_threadpool
 from server.api.deps import ConsoleDep, OperatorDep
 from server.api.routes.jobs import job_public
 from server.api.schemas import DatasetCollect, DatasetPublic, JobPublic
-from server.dataset_import import import_csv_stream
-from server.errors import ConflictError
+from server.dataset_import import (
+    MAX_CSV_BYTES,
+    check_new_name,
+    import_csv_stream,
+    parse_columns,
+    staged_folder,
+)
 
 router = APIRouter(prefix="/datasets", tags=["datasets"])
-
-MAX_CSV_BYTES = 64 * 1024 * 1024
-NAME_PATTERN = r"^[\w.-]+$"
-
-
-def _columns(text: str) -> list[str]:
-    return [c.strip() for c in text.split(",") if c.strip()]
 
 
 @router.get("", response_model=list[DatasetPublic])
@@ -54,19 +51,19 @@ async def import_dataset(
     request: Request,
     console: ConsoleDep,
     operator: OperatorDep,
-    name: Annotated[str, Query(min_length=1, max_length=120, pattern=NAME_PATTERN)],
+    name: Annotated[str, Query(description="1 to 120 letters, digits, '_', '.' or '-'")],
     input_columns: Annotated[str, Query(description="comma-separated")] = "p1_cmd_kpa,p2_cmd_kpa",
     state_columns: Annotated[str, Query(description="comma-separated")] = "x_mm,y_mm,theta_deg",
 ) -> DatasetPublic:
-    """Import a CSV body (header row + numbers, with a 'trial' column)."""
+    """Import a CSV body (header row + numbers, with a 'trial' column); `catheter import` is
+    the command-line twin (the same checks and parse, server/dataset_import.py)."""
     registry = console.registry
-    if await run_in_threadpool(registry.dataset_name_taken, name):
-        raise ConflictError(f"a dataset named {name!r} exists already")
-    staged = registry.datasets_dir / f".import-{uuid.uuid4().hex}"
+    await run_in_threadpool(check_new_name, registry, name)
+    staged = staged_folder(registry)
     try:
         await import_csv_stream(
-            request.stream(), staged, name=name, input_columns=_columns(input_columns),
-            state_columns=_columns(state_columns), source=f"api import by {operator}",
+            request.stream(), staged, name=name, input_columns=parse_columns(input_columns),
+            state_columns=parse_columns(state_columns), source=f"api import by {operator}",
             max_bytes=MAX_CSV_BYTES)
         row = await run_in_threadpool(registry.add_imported_dataset, staged, name, operator)
     finally:
