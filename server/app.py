@@ -103,8 +103,9 @@ class ConsoleState:
 
     def stage_offset(self, row: ModelRow, target: Target, offset_mm: float | str) -> float:
         """The checked stage offset for `target` (UnreachableTargetError with the nearest
-        point when the model cannot reach it); "auto" takes the shared offset rule."""
-        stage_mm = self.worker.snapshot.get().stage_mm
+        point when the model cannot reach it); "auto" takes the shared offset rule. Both
+        from the stage where the trial will start: home (server/jobs/stage.py)."""
+        stage_mm = self.worker.start_stage_mm()
         if offset_mm == "auto":
             found = self.registry.propose_offset(row, target, stage_mm)
             if found.retargeted:
@@ -188,7 +189,7 @@ class ConsoleState:
     # ----------------------------------------------------------------- SceneBackend
     def submit_job(self, *, target_x_mm: float, target_y_mm: float,
                    target_theta_deg: float | None, controller: str, model_id: int | None,
-                   imaging_budget: int, stage_offset_mm: float) -> int:
+                   imaging_budget: int, stage_offset_mm: float | str) -> int:
         try:
             request = JobCreate(
                 target={"x_mm": target_x_mm, "y_mm": target_y_mm, "theta_deg": target_theta_deg},
@@ -225,21 +226,21 @@ class ConsoleState:
             stage_mm=snap.stage_mm, estop_latched=latch.latched, latch_reason=latch.reason,
             commanded_kpa=snap.commanded_kpa, vented=snap.vented,
             backbone_mm=snap.backbone_mm,
-            workspace_boundary_mm=self.workspace_outline(None, snap.stage_mm),
+            workspace_boundary_mm=self.workspace_outline(None),
             active_job=self._active_job(),
         )
 
-    def workspace_outline(self, model_id: int | None, stage_mm: float | None = None
+    def workspace_outline(self, model_id: int | None, stage_offset_mm: float = 0.0
                           ) -> np.ndarray | None:
-        """The reachable outline (world frame, stage where it is) of `model_id`, or of the
-        scene's default model; None when unknown."""
+        """The reachable outline (world frame) of `model_id`, or of the scene's default
+        model, with the stage where the next trial starts (home) moved by
+        `stage_offset_mm`; None when unknown."""
         row = self.registry.scene_model() if model_id is None \
             else self.registry.get_model(model_id)
         reach = None if row is None else self.registry.reach(row)
         if reach is None:
             return None
-        return reach.outline_mm(self.worker.snapshot.get().stage_mm if stage_mm is None
-                                else stage_mm)
+        return reach.outline_mm(self.worker.start_stage_mm() + float(stage_offset_mm))
 
     def check_target(self, *, target_x_mm: float, target_y_mm: float,
                      target_theta_deg: float | None, controller: str, model_id: int | None,

@@ -8,14 +8,14 @@ from controllers.control import METHOD_KINDS
 from server.errors import UnavailableError
 from server.jobs.context import JobContext
 from server.jobs.recorder import TrialRecorder
-from server.jobs.trial import controller_for
 from server.registry import to_json
 
 
 def run_experiment_job(ctx: JobContext) -> dict[str, Any]:
-    """Exp 1 or Exp 2 as one job: the experiment script drives the rig, and each attempt
-    becomes a stored trial labelled with the experiment, its samples committed as they
-    arrive (like a single trial's)."""
+    """Exp 1 or Exp 2 as one job: the experiment script drives the rig with the registry's
+    controllers (the same workspace the console checks and draws), and each attempt becomes
+    a stored trial labelled with the experiment, its samples committed as they arrive (like
+    a single trial's)."""
     p = ctx.params
     name = p["experiment"]
     spec = ctx.toolkit.experiments.get(name)
@@ -23,7 +23,7 @@ def run_experiment_job(ctx: JobContext) -> dict[str, Any]:
         raise UnavailableError(f"this build has no {name} runner in controllers.experiments")
     methods = p.get("controllers") or list(METHOD_KINDS)
     rows = {m: ctx.registry.resolve_for_states(m, spec.state_columns) for m in methods}
-    controllers = {m: controller_for(ctx, m, row) for m, row in rows.items()}
+    controllers = {m: ctx.registry.controller(row) for m, row in rows.items()}
     expected = spec.attempts_per_method * len(methods)
     trial_ids: list[int] = []
     open_trial: dict[Any, TrialRecorder] = {}  # the attempt whose samples are arriving

@@ -46,12 +46,14 @@ class TrialRecorder:
 
     def __init__(self, ctx: JobContext, model_row: ModelRow, controller: str,
                  target: dict[str, Any], steps: int, imaging_budget: int,
-                 stage_offset_mm: float | None, experiment: str | None = None) -> None:
+                 stage_offset_mm: float | None, experiment: str | None = None,
+                 provenance: dict[str, Any] | None = None) -> None:
+        """`provenance`: more of what the trial ran with, recorded beside the rig's."""
         self.ctx = ctx
         self.seq = 0
         self.first_pose: Pose | None = None
         self.faults: list[dict[str, Any]] = []
-        provenance = ctx.rig.provenance()
+        rig = ctx.rig.provenance()
         with ctx.db.session() as s:
             self.trial_id = trial_store.create_trial(
                 s, job_id=ctx.job_id, experiment=experiment, controller=controller,
@@ -61,10 +63,10 @@ class TrialRecorder:
                 imaging_budget=int(imaging_budget),
                 stage_offset_mm=float(stage_offset_mm or 0.0), steps=steps,
                 seed=ctx.params.get("seed"),
-                plant_config_hash=provenance.get("plant_config_hash"),
+                plant_config_hash=rig.get("plant_config_hash"),
                 software_version=software_version(), operator=ctx.operator,
-                provenance={"rig": provenance, "model": model_row.name,
-                            "model_kind": model_row.kind},
+                provenance={"rig": rig, "model": model_row.name,
+                            "model_kind": model_row.kind, **(provenance or {})},
             ).id
         ctx.worker.clear_predicted(ctx.job_id)
         ctx.worker.bus.publish("trial", trial_id=self.trial_id, job_id=ctx.job_id,

@@ -7,7 +7,9 @@ job waits behind the first; it never runs beside it.
 
 Every way out of a job (succeeded, failed, cancelled, crashed) ends with zero targets
 (``session.zero_targets()``, outside the guard, unless latched: then the chambers are vented
-already). VENT is only for the e-stop and the firmware's watchdog.
+already), and then with the stage back home (server/jobs/stage.py: the worker homes it when
+it starts, and every trial starts there). VENT is only for the e-stop and the firmware's
+watchdog.
 
 The e-stop is the one exception to the queue: :meth:`Worker.estop` latches, sends the vent
 from a thread of its own and sets the running job's cancel flag, all in memory and at once;
@@ -42,6 +44,7 @@ from server.jobs.context import ActiveJobState, JobContext, JobFunction
 from server.jobs.ending import JobOutcome, ended_by, succeeded
 from server.jobs.estop import ESTOP_REASON, NOT_LATCHED, EStopLatch, Venter
 from server.jobs.experiment import run_experiment_job
+from server.jobs.stage import StageHome
 from server.jobs.toolkit import Toolkit
 from server.jobs.train import run_train_job
 from server.jobs.trial import run_trial_job
@@ -90,6 +93,7 @@ class Worker:
         self.idle_refresh_s = idle_refresh_s
         self.snapshot = SnapshotHolder(session.n_inputs)
         self.latch = EStopLatch()
+        self.stage_home = StageHome(control_period_s)
         self._venter = Venter(session.vent)
         self._queue: queue.Queue[int | None] = queue.Queue()
         self._lock = threading.Lock()  # in-memory state only: never held across I/O
@@ -107,9 +111,25 @@ class Worker:
 
     # ----------------------------------------------------------------- lifetime
     def start(self) -> None:
+        """Home the stage (before any job can run), then take jobs."""
         self._refresh()
+        self._home_stage()
         self._thread = threading.Thread(target=self._loop, name="console-worker", daemon=True)
         self._thread.start()
+
+    def _home_stage(self) -> None:
+        try:
+            with self.session.claim(f"{WORKER_OWNER} (homing the stage)"):
+                self.stage_home.home(self.session)
+        except ConsoleError as e:  # latched, say: the first trial homes it
+            log.warning("the stage was not homed at start-up: %s", e)
+        self._refresh()
+
+    def start_stage_mm(self) -> float:
+        """Where the next trial's stage stands when it starts: home (or, until homed, where
+        the stage is now); what the API checks a target's stage offset from."""
+        home = self.stage_home.position_mm
+        return self.snapshot.get().stage_mm if home is None else home
 
     def stop(self, timeout_s: float = 30.0) -> None:
         """Cancel the running job, drop the queued ones and end the thread."""
@@ -326,6 +346,7 @@ class Worker:
             log.warning("rig still disconnected: %s", e)
             return
         log.warning("rig reconnected")
+        self.stage_home.forget()  # a restarted firmware has lost it
         self._next_reconnect = 0.0
         self._refresh()
 
@@ -368,6 +389,7 @@ class Worker:
                     outcome = self.outcome_of(e, cancel)
                 finally:
                     problem = self._end_at_zero()
+                    self._end_at_home()
         except RigBusyError as e:  # the claim itself: someone else holds the rig
             return ended_by(e, cancelled=False, operator_latched=False,
                             firmware_latch_reason="none")
@@ -384,6 +406,16 @@ class Worker:
             return f"zeroing the chambers failed: {type(e).__name__}: {e}"
         self.snapshot.update(commanded_kpa=(0.0,) * self.session.n_inputs)
         return None
+
+    def _end_at_home(self) -> None:
+        """Return the stage home after a job (unless latched: nothing moves then); a failure
+        is logged, and the next trial returns it before it starts."""
+        if self.latch.is_set():
+            return
+        try:
+            self.stage_home.return_home(self.session, stop=self.latch.is_set)
+        except ConsoleError as e:
+            log.error("could not return the stage home after the job: %s", e)
 
     def outcome_of(self, error: BaseException, cancel: threading.Event) -> JobOutcome:
         """How a job (and its trial) that raised `error` ended, and why."""

@@ -179,7 +179,8 @@ class FakeSession:
         return False
 
     def home_stage(self) -> None:
-        self.move_stage_mm(0.0)
+        self._command("home", None)
+        self.stage = 0.0
 
     def vent(self) -> None:
         """Immediate by contract: it does not take the session's lock."""

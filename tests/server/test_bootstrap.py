@@ -77,7 +77,7 @@ def test_first_start_collects_and_trains_then_a_restart_is_quick(tmp_path):
 
     (tmp_path / "data" / "console.db").unlink()  # the store is lost; the folders remain
     with running_console(tmp_path, fakes=fakes, bootstrap="small") as console:
-        assert console.session.commands == []  # nothing collected again
+        assert console.session.commands == [("home", None)]  # nothing collected again
         models = console.client.get(f"{API}/models").json()
         assert sorted(m["name"] for m in models) == [f"default-{k}" for k in KINDS]
         assert all(m["is_active"] for m in models)

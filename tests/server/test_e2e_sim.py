@@ -17,7 +17,6 @@ pytest.importorskip("controllers.control")
 pytest.importorskip("controllers.training")
 pytest.importorskip("controllers.models.artifact")
 
-from controllers.control import Target  # noqa: E402
 from hardware.dataset import Dataset  # noqa: E402
 from server.app import create_app  # noqa: E402
 from server.settings import Settings  # noqa: E402
@@ -101,10 +100,11 @@ def test_exp1_runs_as_a_job_and_its_table_matches_the_report(tmp_path):
         assert f"| ssm | 6 | {row['avg_mm']:.2f} | {row['std_mm']:.2f} |" in report
 
 
-def test_phantom_target_t3_gets_the_shared_offset_rule_before_it_is_queued(tmp_path):
-    """Issue 12: T3 lies beyond the bending workspace; the auto offset (Exp 2's
-    intermediate-pose rule) makes it reachable for the API's check. That the trial then
-    lands within 3 mm needs the worker to plan in the model frame (phase 2)."""
+def test_phantom_target_t3_with_the_auto_offset_lands_within_3_mm(tmp_path):
+    """Issue 12: T3 lies beyond the bending workspace. The auto offset (Exp 2's
+    intermediate-pose rule) makes it reachable for the API's check; the worker homes the
+    stage, plans in the model's frame to the aim short of T3, moves the stage by the offset,
+    scores the final pose against T3 itself and returns the stage home."""
     from controllers.phantom import load_phantom
 
     settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off")
@@ -125,6 +125,19 @@ def test_phantom_target_t3_gets_the_shared_offset_rule_before_it_is_queued(tmp_p
                                     model_id=None, stage_offset_mm=None)
         assert auto.reachable, auto.message
         assert 0.0 < auto.stage_offset_mm <= settings.limits.stage_max_mm
-        row = console.registry.resolve("pcc", None)
-        console.registry.check_reachable(row, Target(t3.x_mm, t3.y_mm, t3.theta_deg),
-                                         stage_mm=0.0, offset_mm=auto.stage_offset_mm)
+
+        r = client.post(f"{API}/jobs", json={
+            "target": {"x_mm": t3.x_mm, "y_mm": t3.y_mm, "theta_deg": t3.theta_deg},
+            "controller": "pcc", "stage_offset_mm": "auto"})
+        assert r.status_code == 202, r.text
+        job = wait(client, r.json()["id"])
+        assert job["state"] == "succeeded", job
+        trial = client.get(f"{API}/trials/{job['result']['trial_id']}").json()
+        assert trial["position_error_mm"] < 3.0, trial["final_pose"]
+        assert trial["target"]["x_mm"] == pytest.approx(t3.x_mm)
+        assert trial["stage_offset_mm"] == pytest.approx(auto.stage_offset_mm)
+        stage = trial["provenance"]["stage"]
+        assert stage["offset_auto"] is True and stage["start_mm"] == pytest.approx(0.0)
+        moved = [s["stage_mm"] for s in trial["samples"] if s["phase"] == "settle"]
+        assert moved[-1] == pytest.approx(auto.stage_offset_mm, abs=0.01)
+        assert client.get(f"{API}/health").json()["stage_mm"] == pytest.approx(0.0, abs=0.01)
