@@ -9,6 +9,7 @@ from server.scene.backend import (
     ModelChoice,
     SceneBackend,
     SceneState,
+    TargetCheck,
     TargetPose,
     TrialOutcome,
 )
@@ -26,6 +27,7 @@ __all__ = [
     "SceneConfig",
     "SceneConsole",
     "SceneState",
+    "TargetCheck",
     "TargetPose",
     "TrialOutcome",
     "pcc_backbone_mm",

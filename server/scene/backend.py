@@ -92,8 +92,8 @@ class SceneState:
     ``backbone_mm`` is (K, 2) world-frame points base -> tip on the simulator, None on the
     real rig (the scene then draws a PCC shape through the tracked tip pose).
     ``workspace_boundary_mm`` is the closed (P, 2) outline of the tip positions the default
-    model can reach, in the world frame with the stage where it is now (the same workspace
-    the API checks targets against), or None when unknown.
+    model can reach, in the world frame with the stage where the next trial starts (home;
+    the same workspace the API checks targets against), or None when unknown.
     ``latch_reason`` says why the e-stop is latched (estop, watchdog, sensor; none when
     not); ``commanded_kpa`` are the targets beside the measured ``pressures_kpa``;
     ``vented``: the vent valves are open.
@@ -127,9 +127,10 @@ class SceneBackend(Protocol):
         controller: str,
         model_id: int | None,
         imaging_budget: int,
-        stage_offset_mm: float,
+        stage_offset_mm: float | str,
     ) -> int:
-        """Queue a trial job; returns its job id at once."""
+        """Queue a trial job; returns its job id at once. ``stage_offset_mm`` "auto" takes
+        the shared offset rule's number (the one check_target proposed)."""
         ...
 
     def cancel_job(self, job_id: int) -> None: ...
@@ -154,8 +155,10 @@ class SceneBackend(Protocol):
         None asks for the shared offset rule's proposal."""
         ...
 
-    def workspace_outline(self, model_id: int | None) -> np.ndarray | None:
-        """The outline (P, 2) that `model_id` (None: the default model) reaches now."""
+    def workspace_outline(self, model_id: int | None, stage_offset_mm: float = 0.0
+                          ) -> np.ndarray | None:
+        """The outline (P, 2) that `model_id` (None: the default model) reaches with the
+        stage where the next trial starts, moved by `stage_offset_mm`."""
         ...
 
     def list_controllers(self) -> list[str]: ...

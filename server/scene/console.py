@@ -19,7 +19,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import viser
 
@@ -49,7 +49,7 @@ class SceneConfig:
     port: int = 8080
     refresh_interval_s: float = 0.1
     choices_interval_s: float = 2.0
-    # The rig's stage_min_mm / stage_max_mm: bound the suggested stage offset.
+    # The rig's stage_min_mm / stage_max_mm: bound the stage offset field.
     stage_limits_mm: tuple[float, float] = (SafetyLimits().stage_min_mm,
                                             SafetyLimits().stage_max_mm)
     geometry: CatheterGeometry = field(default_factory=CatheterGeometry)
@@ -105,8 +105,12 @@ class SceneConsole:
         self._wake.set()
 
     def refresh(self) -> None:
-        """Read one snapshot from the backend and draw it."""
+        """Read one snapshot from the backend and draw it, with the workspace of the model
+        the panel has selected (where a click is accepted with the offset shown)."""
         state = self._backend.latest_state()
+        outline = self.panel.outline()
+        if outline is not None:
+            state = replace(state, workspace_boundary_mm=outline)
         last = self._backend.last_trial_result()
         with self._clicked_lock:
             clicked = tuple(self._clicked)

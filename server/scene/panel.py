@@ -27,10 +27,11 @@ from server.scene.backend import (
     ModelChoice,
     SceneBackend,
     SceneState,
+    TargetCheck,
     TargetPose,
     TrialOutcome,
 )
-from server.scene.picking import Pick, Picker, stage_offset_for
+from server.scene.picking import Pick, Picker
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +48,22 @@ def _fmt(value: float | None, unit: str, digits: int = 1) -> str:
 def model_label(m: ModelChoice) -> str:
     """The dropdown text of a model: unique because it carries the registry id."""
     return f"{m.name or m.kind} #{m.model_id}" + (" (active)" if m.active else "")
+
+
+def _with_nearest(message: str, nearest: tuple[float, ...] | None) -> str:
+    """A refusal's reason, with the nearest reachable point unless it names it already."""
+    if not nearest or "nearest" in message:
+        return message
+    return f"{message}  \nNearest reachable: " + ", ".join(f"{v:.1f}" for v in nearest)
+
+
+def check_markdown(check: TargetCheck, auto: bool) -> str:
+    """What the panel says about a target before Go (the API's own check)."""
+    if not check.reachable:
+        return "**Not reachable:** " + _with_nearest(check.message, check.nearest)
+    if auto:
+        return f"Stage offset {check.stage_offset_mm:.1f} mm proposed: {check.message}"
+    return check.message.capitalize()
 
 
 def _fmt_target(t: TargetPose) -> str:
@@ -123,11 +140,10 @@ class ControlPanel:
         self._tokens: dict[int, viser.GuiTextHandle] = {}
         self._picker = picker
         self._on_target = on_target
-        self._stage_limits_mm = stage_limits_mm
-        self._stage_mm = 0.0
         self._lock = threading.Lock()
         self._target: TargetPose | None = None
-        self._workspace: np.ndarray | None = None
+        self._pick_source = ""
+        self._outline: np.ndarray | None = None
         self._active_job: int | None = None
         self._models: list[ModelChoice] = []
         self._model_ids: dict[str, int] = {}
@@ -139,7 +155,7 @@ class ControlPanel:
             self.auto_offset = gui.add_checkbox("Auto stage offset", True)
             self.stage_offset = gui.add_number(
                 "Stage offset (mm)", 0.0, min=stage_limits_mm[0] - stage_limits_mm[1],
-                max=stage_limits_mm[1] - stage_limits_mm[0], step=0.5,
+                max=stage_limits_mm[1] - stage_limits_mm[0], step=0.1,
             )
         with gui.add_folder("Job"):
             self.controller = gui.add_dropdown("Controller", [NO_CONTROLLER])
@@ -163,6 +179,10 @@ class ControlPanel:
             server.on_client_connect(self._add_token_field)
             server.on_client_disconnect(self._drop_token_field)
         self.controller.on_update(lambda _: self._filter_models())
+        self.model.on_update(lambda _: self.check_selected())
+        self.auto_offset.on_update(lambda _: self.check_selected())
+        self.stage_offset.on_update(lambda _: self._update_outline() if self.auto_offset.value
+                                    else self.check_selected())
         server.scene.on_click()(lambda event: self.click(event.ray_origin, event.ray_direction))
 
     async def _press_estop(self, _event: viser.GuiEvent) -> None:
@@ -212,20 +232,48 @@ class ControlPanel:
     def set_target(self, pick: Pick) -> None:
         with self._lock:
             self._target = pick.target
-            workspace = self._workspace
-            stage_mm = self._stage_mm
-        text = f"**Target** ({pick.source}): {_fmt_target(pick.target)}"
-        if self.auto_offset.value:
-            # The offset is relative to where the stage is now (as the job API takes it).
-            reach = None if workspace is None else workspace + np.array([stage_mm, 0.0])
-            low, high = self._stage_limits_mm
-            dx = stage_offset_for(pick.target, reach, low - stage_mm, high - stage_mm)
-            if dx is not None:
-                self.stage_offset.value = dx
-            elif workspace is not None:
-                text += "  \nOutside the workspace at every stage position."
-        self.target_md.content = text
+            self._pick_source = pick.source
+        self.check_selected()
         self._on_target(pick.target)
+
+    def _selected_model_id(self) -> int | None:
+        with self._lock:
+            return self._model_ids.get(self.model.value)
+
+    def check_selected(self) -> TargetCheck | None:
+        """Ask the server's own check about the selected target with the panel's choices:
+        the shared rule's offset when "Auto stage offset" is on (shown in the offset field),
+        and why not with the nearest reachable point when it is unreachable."""
+        with self._lock:
+            target, source = self._target, self._pick_source
+        if target is None:
+            self._update_outline()
+            return None
+        auto = bool(self.auto_offset.value)
+        check = self._backend.check_target(
+            target_x_mm=target.x_mm, target_y_mm=target.y_mm, target_theta_deg=target.theta_deg,
+            controller=self.controller.value, model_id=self._selected_model_id(),
+            stage_offset_mm=None if auto else float(self.stage_offset.value))
+        if auto and check.stage_offset_mm is not None:
+            self.stage_offset.value = round(check.stage_offset_mm, 2)
+        self.target_md.content = (f"**Target** ({source}): {_fmt_target(target)}  \n"
+                                  + check_markdown(check, auto))
+        self._update_outline()
+        return check
+
+    def _update_outline(self) -> None:
+        """The selected model's outline where the next trial starts, moved by the offset
+        in the field: where a target is reachable with it."""
+        model_id = self._selected_model_id()
+        outline = None if model_id is None else self._backend.workspace_outline(
+            model_id, float(self.stage_offset.value))
+        with self._lock:
+            self._outline = outline
+
+    def outline(self) -> np.ndarray | None:
+        """What the scene draws as the workspace (None: the backend's default)."""
+        with self._lock:
+            return self._outline
 
     def submit(self) -> int | None:
         target = self.selected_target()
@@ -249,15 +297,13 @@ class ControlPanel:
                 controller=controller,
                 model_id=model_id,
                 imaging_budget=int(self.imaging_budget.value),
-                stage_offset_mm=float(self.stage_offset.value),
+                stage_offset_mm="auto" if self.auto_offset.value
+                else float(self.stage_offset.value),
             )
         except ConsoleError as e:
             log.info("scene job refused: %s", e)
-            nearest = getattr(e, "nearest", None)
-            hint = "" if not nearest or "nearest" in str(e) else (
-                "  \nNearest reachable: " + ", ".join(f"{v:.1f}" for v in nearest)
-            )
-            self.message_md.content = f"Refused: {e}{hint}"
+            self.message_md.content = "Refused: " + _with_nearest(str(e),
+                                                                   getattr(e, "nearest", None))
             return None
         with self._lock:
             self._active_job = job_id
@@ -285,9 +331,6 @@ class ControlPanel:
     def refresh(self, state: SceneState, last: TrialOutcome | None) -> None:
         """Called by the refresh loop with the latest snapshot."""
         with self._lock:
-            self._workspace = (None if state.workspace_boundary_mm is None
-                               else np.asarray(state.workspace_boundary_mm, dtype=float)[:, :2])
-            self._stage_mm = state.stage_mm
             if state.active_job is not None:
                 self._active_job = state.active_job.job_id
             target = self._target
@@ -295,7 +338,8 @@ class ControlPanel:
         _set_if_changed(self.trial_md, trial_markdown(last))
 
     def refresh_choices(self) -> None:
-        """Reload the controller and model lists from the backend."""
+        """Reload the controller and model lists from the backend, and the outline (a
+        model activated or retrained, the stage homed)."""
         controllers = self._backend.list_controllers() or [NO_CONTROLLER]
         models = self._backend.list_models()
         with self._lock:
@@ -306,6 +350,8 @@ class ControlPanel:
             changed = True
         if changed:
             self._filter_models()
+        else:
+            self._update_outline()
 
     def _filter_models(self) -> None:
         """Offer the models of the selected controller's kind, its active model first."""
@@ -322,6 +368,7 @@ class ControlPanel:
         labels = tuple(ids) or (NO_MODEL,)
         if labels != self.model.options:
             self.model.options = labels
+        self.check_selected()
 
 
 def _set_if_changed(handle: viser.GuiMarkdownHandle, content: str) -> None:

@@ -1,4 +1,4 @@
-"""Turning a click ray into a tip target, and a target into a stage offset.
+"""Turning a click ray into a tip target.
 
 viser delivers a click as a ray only (camera origin and direction, in scene units, which
 are mm here), so the scene intersects it on the server: first with the phantom's wall mesh,
@@ -9,15 +9,12 @@ table is a position-only target.
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import numpy as np
 
 from controllers.phantom import Phantom, intersect_ray_mesh, intersect_ray_plane
 from server.scene.backend import TargetPose
-
-log = logging.getLogger(__name__)
 
 SNAP_RADIUS_MM = 4.0
 
@@ -70,35 +67,3 @@ class Picker:
         t = best[1]
         return Pick(TargetPose(t.x_mm, t.y_mm, t.theta_deg), f"phantom target {t.id}")
 
-
-def inside_polygon(xy: np.ndarray, polygon: np.ndarray) -> bool:
-    """Even-odd rule: is the point inside the closed polygon (P, 2)?"""
-    x, y = float(xy[0]), float(xy[1])
-    px, py = polygon[:, 0], polygon[:, 1]
-    qx, qy = np.roll(px, -1), np.roll(py, -1)
-    crosses = (py > y) != (qy > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_at = px + (y - py) * (qx - px) / (qy - py)
-    return bool(np.count_nonzero(crosses & (x < x_at)) % 2)
-
-
-def stage_offset_for(
-    target: TargetPose, workspace_mm: np.ndarray | None, min_offset_mm: float,
-    max_offset_mm: float, step_mm: float = 0.5,
-) -> float | None:
-    """The smallest stage move (either way) that brings the target into the workspace.
-
-    This is Exp 2's dx = x_d - x_w with the nearest reachable x_w on the target's line of
-    constant y: 0 when the target is already inside, None when no move within
-    [min_offset_mm, max_offset_mm] reaches it (or when the workspace is unknown).
-    """
-    if workspace_mm is None or len(workspace_mm) < 3:
-        return None
-    reach = max(max_offset_mm, -min_offset_mm, 0.0)
-    for size in np.arange(0.0, reach + 1e-9, step_mm):
-        for dx in (size, -size):
-            if min_offset_mm - 1e-9 <= dx <= max_offset_mm + 1e-9 and inside_polygon(
-                np.array([target.x_mm - dx, target.y_mm]), workspace_mm
-            ):
-                return float(dx)
-    return None

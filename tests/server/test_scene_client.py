@@ -34,12 +34,14 @@ from server.scene import (
     ModelChoice,
     SceneConfig,
     SceneState,
+    TargetCheck,
     TargetPose,
     TrialOutcome,
     start_scene,
 )
 
 WAIT_S = 20.0
+WORKSPACE_X_MM = (55.0, 85.0)  # the fake backend's square workspace, y within +-40 mm
 
 
 @dataclass
@@ -48,6 +50,7 @@ class FakeBackend:
 
     jobs: queue.Queue = field(default_factory=queue.Queue)
     submitted: list[dict] = field(default_factory=list)
+    checked: list[dict] = field(default_factory=list)
     cancelled: list[int] = field(default_factory=list)
     estops: int = 0
     latched: bool = False
@@ -74,15 +77,18 @@ class FakeBackend:
         """The worker: plan a straight line to the target and land 0.5 mm short of it."""
         job_id, p = self.jobs.get(timeout=WAIT_S)
         target = TargetPose(p["target_x_mm"], p["target_y_mm"], p["target_theta_deg"])
+        offset = p["stage_offset_mm"]
+        if offset == "auto":
+            offset = self._auto_offset(target.x_mm)
         plan = np.column_stack(
             [np.linspace(80.0, target.x_mm, 6), np.linspace(0.0, target.y_mm, 6)]
         )
         final = Pose(target.x_mm - 0.5, target.y_mm, target.theta_deg or 0.0)
         with self.lock:
             self.state = replace(
-                self.state, pose=final, stage_mm=p["stage_offset_mm"],
+                self.state, pose=final, stage_mm=offset,
                 active_job=ActiveJob(job_id, "running", p["controller"], p["model_id"],
-                                     target, p["stage_offset_mm"], 0.5, plan),
+                                     target, offset, 0.5, plan),
             )
         with self.lock:
             self.state = replace(self.state, active_job=None)
@@ -92,6 +98,27 @@ class FakeBackend:
                 final_pose=final, position_error_mm=0.5, orientation_error_deg=0.0,
                 time_to_stable_s=3.0, predicted_states=plan,
             )
+
+    @staticmethod
+    def _auto_offset(x_mm: float) -> float:
+        low, high = WORKSPACE_X_MM
+        return max(x_mm - high, 0.0) + min(x_mm - low, 0.0)
+
+    def check_target(self, *, target_x_mm, target_y_mm, target_theta_deg, controller,
+                     model_id, stage_offset_mm) -> TargetCheck:
+        """The square workspace: the smallest move into it, or the given one checked."""
+        self.checked.append({"x_mm": target_x_mm, "model_id": model_id,
+                             "stage_offset_mm": stage_offset_mm})
+        offset = self._auto_offset(target_x_mm) if stage_offset_mm is None else stage_offset_mm
+        low, high = WORKSPACE_X_MM
+        if not low <= target_x_mm - offset <= high:
+            nearest = (min(max(target_x_mm - offset, low), high) + offset, target_y_mm)
+            return TargetCheck(False, None, f"outside with a stage offset of {offset:.1f} mm",
+                               nearest)
+        return TargetCheck(True, offset, f"reachable with a stage offset of {offset:.1f} mm")
+
+    def workspace_outline(self, model_id, stage_offset_mm=0.0):
+        return self.state.workspace_boundary_mm + np.array([stage_offset_mm, 0.0])
 
     def cancel_job(self, job_id: int) -> None:
         self.cancelled.append(job_id)
@@ -211,7 +238,7 @@ def test_click_on_a_phantom_target_then_go_runs_a_job_and_shows_the_trial(consol
             event_type="click", ray_origin=(target.x_mm - 2.0, target.y_mm, 150.0),
             ray_direction=(0.0, 0.0, -1.0), screen_pos=((0.5, 0.5),), modifier=None,
         ))
-        client.wait_for_markdown(uuid(scene.panel.target_md), "phantom target 3")
+        proposed = client.wait_for_markdown(uuid(scene.panel.target_md), "phantom target 3")
         client.send(vm.GuiUpdateMessage(uuid(scene.panel.go), {"value": True}))
         client.wait_for_markdown(uuid(scene.panel.message_md), "Job 1 queued")
         backend.run_one()
@@ -226,8 +253,13 @@ def test_click_on_a_phantom_target_then_go_runs_a_job_and_shows_the_trial(consol
     assert params["target_theta_deg"] == pytest.approx(target.theta_deg)
     # The first controller, with its kind's active model preselected.
     assert params["controller"] == "nnkm" and params["model_id"] == 2
-    # Target 3 lies beyond x = 85 mm, so the stage must advance at least 11.5 mm.
-    assert params["stage_offset_mm"] >= target.x_mm - 85.0
+    # Target 3 lies beyond x = 85 mm: the server's check proposed the smallest advance, the
+    # panel showed it and drew the workspace moved by it, and Go asked for the same rule.
+    assert f"Stage offset {target.x_mm - 85.0:.1f} mm proposed" in proposed
+    assert backend.checked[-1] == {"x_mm": target.x_mm, "model_id": 2, "stage_offset_mm": None}
+    assert scene.panel.stage_offset.value == pytest.approx(target.x_mm - 85.0)
+    assert scene.panel.outline()[:, 0].max() == pytest.approx(target.x_mm)
+    assert params["stage_offset_mm"] == "auto"
     assert "0.5 mm" in shown and "succeeded" in shown
 
 

@@ -12,11 +12,10 @@ from hypothesis import strategies as st
 
 from controllers.phantom import intersect_ray_mesh, intersect_ray_plane, load_phantom
 from hardware.pose import Pose
-from server.scene.picking import SNAP_RADIUS_MM, Picker, inside_polygon, stage_offset_for
+from server.scene.picking import SNAP_RADIUS_MM, Picker
 from server.scene.shape import CatheterGeometry, pcc_backbone_mm, pcc_points_mm
 
 DOWN = np.array([0.0, 0.0, -1.0])
-SQUARE = np.array([[0.0, -10.0], [20.0, -10.0], [20.0, 10.0], [0.0, 10.0]])
 
 
 @pytest.fixture(scope="module")
@@ -133,24 +132,6 @@ def test_click_on_the_distal_wall_between_targets_takes_the_wall_normal(picker, 
 
 def test_click_into_the_sky_is_none(picker):
     assert picker.pick(np.array([0.0, 0.0, 50.0]), np.array([0.0, 0.3, 1.0])) is None
-
-
-def test_inside_polygon_even_odd():
-    assert inside_polygon(np.array([5.0, 0.0]), SQUARE)
-    assert not inside_polygon(np.array([25.0, 0.0]), SQUARE)
-    assert not inside_polygon(np.array([5.0, 11.0]), SQUARE)
-
-
-def test_stage_offset_is_the_smallest_move_into_the_workspace():
-    from server.scene.backend import TargetPose
-
-    assert stage_offset_for(TargetPose(10.0, 0.0), SQUARE, -5.0, 40.0) == 0.0
-    assert stage_offset_for(TargetPose(27.2, 0.0), SQUARE, -5.0, 40.0) == pytest.approx(7.5)
-    # Behind the workspace: retract, within the stage's travel.
-    assert stage_offset_for(TargetPose(-3.2, 0.0), SQUARE, -5.0, 40.0) == pytest.approx(-3.5)
-    assert stage_offset_for(TargetPose(-8.0, 0.0), SQUARE, -5.0, 40.0) is None
-    assert stage_offset_for(TargetPose(80.0, 0.0), SQUARE, -5.0, 40.0) is None
-    assert stage_offset_for(TargetPose(10.0, 0.0), None, -5.0, 40.0) is None
 
 
 def _tracked(angles_rad: tuple[float, float], stage_mm: float, miss_mm: float) -> Pose:
