@@ -255,7 +255,7 @@ class ControlPanel:
             controller=self.controller.value, model_id=self._selected_model_id(),
             stage_offset_mm=None if auto else float(self.stage_offset.value))
         if auto and check.stage_offset_mm is not None:
-            self.stage_offset.value = round(check.stage_offset_mm, 2)
+            self.stage_offset.value = check.stage_offset_mm
         self.target_md.content = (f"**Target** ({source}): {_fmt_target(target)}  \n"
                                   + check_markdown(check, auto))
         self._update_outline()

@@ -24,6 +24,7 @@ from server.app import create_app
 
 WAIT_S = 30.0
 BOOTSTRAP_WAIT_S = 600.0
+JOB_WAIT_S = 300.0  # a collection or training on the simulated bench
 
 
 @dataclass
@@ -39,7 +40,7 @@ class LiveConsole:
         return self.state.scene.url
 
     def wait_job(self, job_id: int) -> dict:
-        deadline = time.monotonic() + WAIT_S
+        deadline = time.monotonic() + JOB_WAIT_S
         while time.monotonic() < deadline:
             job = self.http.get(f"/api/v1/jobs/{job_id}").json()
             if job["state"] in ("succeeded", "failed", "cancelled"):
@@ -55,20 +56,22 @@ class LiveConsole:
             raise AssertionError(f"{url} failed: {job}")
         return job
 
-    def prepare_model(self, kind: str = "ssm") -> int:
-        """Collect a small dataset on the fake rig and train an active model of `kind`."""
-        dataset = self.run_job("/api/v1/datasets/collect", {"trial_sizes": [30, 30], "seed": 1})
+    def prepare_model(self, kind: str = "ssm", trial_sizes: tuple[int, ...] = (30, 30)) -> int:
+        """Collect a small dataset and train an active model of `kind` on it."""
+        dataset = self.run_job("/api/v1/datasets/collect",
+                               {"trial_sizes": list(trial_sizes), "seed": 1})
         trained = self.run_job("/api/v1/models/train", {
             "dataset_id": dataset["result"]["dataset_id"], "kind": kind, "activate": True})
         return trained["result"]["model_id"]
 
 
 @contextmanager
-def live_console(tmp_path: Path, simulated_bench: bool = False,
+def live_console(tmp_path: Path, simulated_bench: bool = False, bootstrap: str = "paper",
                  **overrides: Any) -> Iterator[LiveConsole]:
+    """`bootstrap` applies to the simulated bench ("off": start empty, train what you need)."""
     if simulated_bench:
-        settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, bootstrap="paper",
-                                 trial_steps=40, **overrides)
+        settings = make_settings(tmp_path, scene_enabled=True, viser_port=0,
+                                 bootstrap=bootstrap, trial_steps=40, **overrides)
         app = create_app(settings)
     else:
         settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
