@@ -267,7 +267,7 @@ class ConsoleState:
             job_id=active.job_id, status="running", controller=p["controller"],
             model_id=p["model_id"], target=TargetPose(t["x_mm"], t["y_mm"], t.get("theta_deg")),
             stage_offset_mm=p.get("stage_offset_mm") or 0.0, progress=active.progress,
-            predicted_states=predicted,
+            predicted_states=predicted, message=active.message,
         )
 
     def last_trial_result(self) -> TrialOutcome | None:
@@ -295,6 +295,8 @@ class ConsoleState:
             orientation_error_deg=row.orientation_error_deg,
             time_to_stable_s=row.time_to_stable_s,
             predicted_states=np.array(predicted) if predicted else None,
+            error=row.error or None,
+            nearest=tuple(row.provenance.get("nearest") or ()) or None,
         )
         return self._last_outcome
 

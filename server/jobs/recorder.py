@@ -46,13 +46,12 @@ class TrialRecorder:
 
     def __init__(self, ctx: JobContext, model_row: ModelRow, controller: str,
                  target: dict[str, Any], steps: int, imaging_budget: int,
-                 stage_offset_mm: float | None, experiment: str | None = None,
-                 provenance: dict[str, Any] | None = None) -> None:
-        """`provenance`: more of what the trial ran with, recorded beside the rig's."""
+                 stage_offset_mm: float | None, experiment: str | None = None) -> None:
         self.ctx = ctx
         self.seq = 0
         self.first_pose: Pose | None = None
         self.faults: list[dict[str, Any]] = []
+        self._notes: dict[str, Any] = {}
         rig = ctx.rig.provenance()
         with ctx.db.session() as s:
             self.trial_id = trial_store.create_trial(
@@ -66,11 +65,15 @@ class TrialRecorder:
                 plant_config_hash=rig.get("plant_config_hash"),
                 software_version=software_version(), operator=ctx.operator,
                 provenance={"rig": rig, "model": model_row.name,
-                            "model_kind": model_row.kind, **(provenance or {})},
+                            "model_kind": model_row.kind},
             ).id
         ctx.worker.clear_predicted(ctx.job_id)
         ctx.worker.bus.publish("trial", trial_id=self.trial_id, job_id=ctx.job_id,
                                status="running")
+
+    def note(self, **provenance: Any) -> None:
+        """More of what the trial runs with (e.g. the stage), recorded with its end."""
+        self._notes.update(provenance)
 
     def sample(self, sample: Any) -> None:
         """Store one TrialSample (time_s, phase, p_cmd_kpa, p_meas_kpa, stage_mm,
@@ -103,7 +106,8 @@ class TrialRecorder:
                       extra: dict[str, Any]) -> dict[str, Any]:
         self.faults += self.ctx.worker.take_faults(self.ctx.job_id)
         return {"fault_count": len(self.faults),
-                "provenance": {**row_provenance, **extra, "faults": self.faults}}
+                "provenance": {**row_provenance, **self._notes, **extra,
+                               "faults": self.faults}}
 
     def finish(self, result: Any, **extra_provenance: Any) -> dict[str, Any]:
         """Record a TrialResult; returns the summary the job reports."""
@@ -129,15 +133,17 @@ class TrialRecorder:
         return summary
 
     def fail(self, error: BaseException) -> None:
-        """End the trial as its job ends (failed or cancelled, same reason); the samples so
-        far stay."""
+        """End the trial as its job ends (failed or cancelled, same reason, and the nearest
+        reachable point when the error has one); the samples so far stay."""
         outcome = self.ctx.worker.outcome_of(error, self.ctx.cancel)
+        nearest = getattr(error, "nearest", None)
+        extra = {} if nearest is None else {"nearest": [float(v) for v in nearest]}
         with self.ctx.db.session() as s:
             row = trial_store.get_trial(s, self.trial_id)
             trial_store.finish_trial(s, self.trial_id, status=outcome.state,
                                      finished_at=utc_now(), error=(outcome.error or "")[:2000],
                                      **_pose_fields("initial", self.first_pose),
-                                     **self._fault_fields(row.provenance, {}))
+                                     **self._fault_fields(row.provenance, extra))
         self.ctx.worker.bus.publish("trial", trial_id=self.trial_id, job_id=self.ctx.job_id,
                                     status=outcome.state)
 

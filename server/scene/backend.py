@@ -54,11 +54,14 @@ class ActiveJob:
     stage_offset_mm: float = 0.0
     progress: float | None = None
     predicted_states: np.ndarray | None = None
+    message: str | None = None  # what the worker says it is doing: "step 3 of about 20"
 
 
 @dataclass(frozen=True)
 class TrialOutcome:
-    """The last finished trial, as the worker recorded it."""
+    """The last finished trial, as the worker recorded it; ``error`` is the worker's reason
+    when it failed or was cancelled, ``nearest`` the nearest reachable point (x_mm, y_mm)
+    when it was refused as unreachable."""
 
     trial_id: int
     job_id: int | None
@@ -71,6 +74,8 @@ class TrialOutcome:
     orientation_error_deg: float | None
     time_to_stable_s: float | None
     predicted_states: np.ndarray | None = None
+    error: str | None = None
+    nearest: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,8 @@ def status_markdown(state: SceneState, target: TargetPose | None) -> str:
     job = state.active_job
     if job is not None:
         progress = "" if job.progress is None else f" {100.0 * job.progress:.0f}%"
-        lines.append(f"Job {job.job_id}: {job.status}{progress} ({job.controller})")
+        doing = "" if not job.message else f": {job.message}"
+        lines.append(f"Job {job.job_id}: {job.status}{progress} ({job.controller}){doing}")
     return "  \n".join(lines)
 
 
@@ -109,18 +110,21 @@ def trial_markdown(last: TrialOutcome | None) -> str:
         return "No trial yet."
     f = last.final_pose
     final = "-" if f is None else f"x {f.x_mm:.1f}, y {f.y_mm:.1f} mm, {f.theta_deg:.1f} deg"
-    return "  \n".join(
-        [
-            f"Trial {last.trial_id}: **{last.status}** ({last.controller}, "
-            f"{'no model' if last.model_id is None else f'model #{last.model_id}'})",
-            f"Target: {_fmt_target(last.target)}",
-            f"Final: {final}",
-            f"Error: {_fmt(last.position_error_mm, 'mm')}"
-            + ("" if last.orientation_error_deg is None
-               else f", {_fmt(last.orientation_error_deg, 'deg')}"),
-            f"Time to stable: {_fmt(last.time_to_stable_s, 's')}",
-        ]
-    )
+    lines = [
+        f"Trial {last.trial_id}: **{last.status}** ({last.controller}, "
+        f"{'no model' if last.model_id is None else f'model #{last.model_id}'})",
+        f"Target: {_fmt_target(last.target)}",
+    ]
+    if last.status != "succeeded" and last.error:
+        lines.append("Why: " + _with_nearest(last.error, last.nearest))
+    lines += [
+        f"Final: {final}",
+        f"Error: {_fmt(last.position_error_mm, 'mm')}"
+        + ("" if last.orientation_error_deg is None
+           else f", {_fmt(last.orientation_error_deg, 'deg')}"),
+        f"Time to stable: {_fmt(last.time_to_stable_s, 's')}",
+    ]
+    return "  \n".join(lines)
 
 
 class ControlPanel:
