@@ -7,15 +7,18 @@ five controllers, each on a model trained (fast preset) on one simulated dataset
 
 Two worker set-ups run in the same process, so their ratio is fair:
 
-- ``per job``: the controller is built for every job and samples its workspace and sets up
-  its MPC at the first plan (what ``server/worker.py`` does today);
-- ``registry``: the job plans with the registry's controller, built once per model at load
-  or activation (``ModelRegistry.controller``; wired here through the toolkit's
-  ``build_controller``, as the worker will call it directly).
+- ``per job`` (the baseline, what the worker did before issue 12): every job plans with a
+  controller built for it, which samples its workspace and sets up its MPC at the first
+  plan (emulated through the toolkit's ``run_trial``, which swaps in a fresh controller);
+- ``registry`` (what the worker does now, server/jobs/trial.py): the job plans with the
+  registry's controller, built and prepared once per model at load or activation
+  (``ModelRegistry.controller``).
 
 The profile then times, in process, each piece of the path from the POST to the first
 command: the API's model lookup and reachability check, building a controller, its one-time
-preparation (workspace from the rest state, the MPC's QP), and a plan once prepared. A
+preparation (workspace from the rest state, the MPC's QP), a plan once prepared, and the
+start image (the camera frame and the marker tracker). The latency table also gives how long
+the POST took to answer (202), the part of the path before the worker takes the job. A
 target the model refuses as unreachable is counted, not timed. Targets are tip positions the
 bench really reached while collecting, drawn with a fixed seed.
 """
@@ -26,7 +29,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +37,13 @@ import numpy as np
 from fastapi.testclient import TestClient
 from matplotlib.path import Path as PolygonPath
 
-from controllers.control import METHOD_KINDS, METHODS, Target, build_controller
+from controllers.control import (
+    METHOD_KINDS,
+    METHODS,
+    Target,
+    build_controller,
+    run_open_loop_trial,
+)
 from controllers.control.reach import ModelReach
 from server.app import ConsoleState, create_app
 from server.jobs import Toolkit
@@ -88,18 +97,29 @@ def _targets_inside(outline: np.ndarray, count: int, seed: int) -> np.ndarray:
     return np.array(found)
 
 
-def _latencies(client: TestClient, controller: str, targets: np.ndarray
-               ) -> tuple[list[float], int]:
-    latencies, refused = [], 0
+@dataclass
+class Latencies:
+    """Submit -> first command of each trial, how long the POST took to answer, refusals."""
+
+    first_command_s: list[float] = field(default_factory=list)
+    post_s: list[float] = field(default_factory=list)
+    refused: int = 0
+
+
+def _latencies(client: TestClient, controller: str, targets: np.ndarray) -> Latencies:
+    out = Latencies()
     for x_mm, y_mm in targets:
+        started = time.perf_counter()
         r = client.post(f"{API}/jobs", json={
             "target": {"x_mm": float(x_mm), "y_mm": float(y_mm)}, "controller": controller})
+        answered = time.perf_counter() - started
         job = _finished(client, r.json()["id"]) if r.status_code == 202 else None
         if job is None or job["state"] != "succeeded":
-            refused += 1
+            out.refused += 1
             continue
-        latencies.append(job["result"]["first_command_latency_s"])
-    return latencies, refused
+        out.first_command_s.append(job["result"]["first_command_latency_s"])
+        out.post_s.append(answered)
+    return out
 
 
 def _profile(console: ConsoleState, controller: str, target: Target) -> dict[str, list[float]]:
@@ -119,6 +139,11 @@ def _profile(console: ConsoleState, controller: str, target: Target) -> dict[str
         build().plan(x0, target, STEPS, u_prev_kpa=np.zeros(2))
 
     prepared = registry.controller(row)
+
+    def start_image() -> None:
+        with console.session.claim("benchmark"):
+            console.session.measure_pose()
+
     return {
         "model lookup": _timed(lambda: registry.resolve(controller, None)),
         "reach check": _timed(lambda: console.stage_offset(row, target, 0.0)),
@@ -128,6 +153,7 @@ def _profile(console: ConsoleState, controller: str, target: Target) -> dict[str
         "first plan, per job": _timed(cold_plan),
         "plan, prepared": _timed(
             lambda: prepared.plan(x0, target, STEPS, u_prev_kpa=np.zeros(2))),
+        "start image": _timed(start_image),
     }
 
 
@@ -138,24 +164,23 @@ def _train_all(client: TestClient, dataset_id: int) -> None:
         _wait(client, r.json()["id"])
 
 
+def _fresh_controller_trial(session: Any, controller: Any, *args: Any, **kwargs: Any) -> Any:
+    """The baseline: the trial plans with a controller built for this job (its workspace
+    sampled and its MPC set up at the first plan), not the registry's prepared one."""
+    fresh = build_controller(controller.method, controller.model, controller.limits,
+                             control_period_s=controller.control_period_s)
+    return run_open_loop_trial(session, fresh, *args, **kwargs)
+
+
 def main() -> None:
-    holder: dict[str, ConsoleState] = {}
-
-    def registry_controller(method: str, model: Any, limits: Any, **options: Any) -> Any:
-        """The registry's own controller once the app runs; while it starts (and prepares
-        the active models) the registry itself builds them."""
-        if "console" not in holder:
-            return build_controller(method, model, limits, **options)
-        registry = holder["console"].registry
-        return registry.controller(registry.resolve(method, None))
-
     with tempfile.TemporaryDirectory() as tmp:
         settings = Settings(data_dir=Path(tmp), scene_enabled=False, bootstrap="off",
                             trial_steps=STEPS)
-        per_job: dict[str, tuple[list[float], int]] = {}
-        cached: dict[str, tuple[list[float], int]] = {}
+        per_job: dict[str, Latencies] = {}
+        cached: dict[str, Latencies] = {}
         profiles: dict[str, dict[str, list[float]]] = {}
-        with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
+        baseline = replace(Toolkit(), run_trial=_fresh_controller_trial)
+        with TestClient(create_app(settings, toolkit=baseline), base_url=LOCAL_URL) as client:
             console = client.app.state.console
             r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
             dataset_id = _wait(client, r.json()["id"])["result"]["dataset_id"]
@@ -172,27 +197,24 @@ def main() -> None:
             for _ in range(HEALTH_READS):
                 client.get(f"{API}/health")
             health_ms = 1e3 * (time.perf_counter() - started) / HEALTH_READS
-        # The same data directory, the registry's controllers wired in through the toolkit.
-        toolkit = replace(Toolkit(), build_controller=registry_controller)
-        with TestClient(create_app(settings, toolkit=toolkit), base_url=LOCAL_URL) as client:
-            holder["console"] = client.app.state.console
+        # The same data directory, the worker as it is.
+        with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
             for controller in METHODS:
                 cached[controller] = _latencies(client, controller, targets[controller])
     _report(per_job, cached, profiles, health_ms)
 
 
-def _report(per_job: dict[str, tuple[list[float], int]],
-            cached: dict[str, tuple[list[float], int]],
+def _report(per_job: dict[str, Latencies], cached: dict[str, Latencies],
             profiles: dict[str, dict[str, list[float]]], health_ms: float) -> None:
     print(f"submit -> first pressure command, medians of {TRIALS} trials (ms; goal <= 100):")
-    print("| controller | per job | max | registry | max | ratio | refused |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| controller | per job | max | registry | max | ratio | POST -> 202 | refused |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for controller in METHODS:
-        a, refused_a = per_job[controller]
-        b, refused_b = cached[controller]
+        a, b = per_job[controller].first_command_s, cached[controller].first_command_s
         ratio = (f"{statistics.median(a) / statistics.median(b):.1f}x" if a and b else "-")
         print(f"| {controller} | {_ms(a)} | {_ms([max(a)]) if a else '-'} | {_ms(b)} | "
-              f"{_ms([max(b)]) if b else '-'} | {ratio} | {refused_a} / {refused_b} |")
+              f"{_ms([max(b)]) if b else '-'} | {ratio} | {_ms(cached[controller].post_s)} | "
+              f"{per_job[controller].refused} / {cached[controller].refused} |")
     pieces = list(next(iter(profiles.values())))
     print(f"\nprofile of the path, medians of {PROFILE_REPEATS} (ms):")
     print("| controller | " + " | ".join(pieces) + " |")
