@@ -463,6 +463,18 @@ def real_controllers_toolkit(fakes: FakeToolkit) -> Toolkit:
 
 
 @contextmanager
+def real_controllers_console(tmp_path: Path, kinds: tuple[str, ...],
+                             sizes: tuple[int, ...] = (60, 60, 60)) -> Iterator[Console]:
+    """A console on the fake rig with the real models and planner: one collected dataset
+    and a trained model of each of `kinds` (``console.models[kind]`` is its id)."""
+    fakes = FakeToolkit()
+    with running_console(tmp_path, fakes, toolkit=real_controllers_toolkit(fakes)) as app:
+        dataset_id = app.collect(sizes=sizes)
+        app.models = {kind: app.train(dataset_id, kind=kind) for kind in kinds}
+        yield app
+
+
+@contextmanager
 def running_console(tmp_path: Path, fakes: FakeToolkit | None = None,
                     experiments: dict[str, ExperimentSpec] | None = None,
                     toolkit: Toolkit | None = None, **overrides: Any) -> Iterator[Console]:

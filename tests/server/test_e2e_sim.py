@@ -35,6 +35,17 @@ def wait(client: TestClient, job_id: int) -> dict:
     raise AssertionError(f"job {job_id} did not finish: {job}")
 
 
+def collect_and_train(client: TestClient, kind: str, **options: object) -> int:
+    """Collect 3 x 150 samples on the bench and train a `kind` model on them; its id."""
+    r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
+    dataset_id = wait(client, r.json()["id"])["result"]["dataset_id"]
+    r = client.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": kind,
+                                                 **options})
+    job = wait(client, r.json()["id"])
+    assert job["state"] == "succeeded", job
+    return job["result"]["model_id"]
+
+
 def test_a_trial_on_the_simulated_bench_lands_in_the_store(tmp_path):
     settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off",
                         trial_steps=10, stream_interval_s=0.2)
@@ -77,11 +88,7 @@ def test_exp1_runs_as_a_job_and_its_table_matches_the_report(tmp_path):
     pytest.importorskip("controllers.experiments")
     settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off")
     with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
-        r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
-        dataset_id = wait(client, r.json()["id"])["result"]["dataset_id"]
-        r = client.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": "ssm",
-                                                     "position_only": True})
-        assert wait(client, r.json()["id"])["state"] == "succeeded"
+        collect_and_train(client, "ssm", position_only=True)
         r = client.post(f"{API}/experiments", json={"experiment": "exp1",
                                                     "controllers": ["ssm"]})
         assert r.status_code == 202, r.text
@@ -109,11 +116,7 @@ def test_phantom_target_t3_with_the_auto_offset_lands_within_3_mm(tmp_path):
 
     settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off")
     with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
-        r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
-        dataset_id = wait(client, r.json()["id"])["result"]["dataset_id"]
-        r = client.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": "pcc",
-                                                     "activate": True})
-        assert wait(client, r.json()["id"])["state"] == "succeeded"
+        collect_and_train(client, "pcc", activate=True)
         t3 = next(t for t in load_phantom().targets if t.id == 3)
         console = client.app.state.console
         fixed = console.check_target(target_x_mm=t3.x_mm, target_y_mm=t3.y_mm,

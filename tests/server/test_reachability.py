@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from matplotlib.path import Path as PolygonPath
-from server_fakes import FakeToolkit, real_controllers_toolkit, running_console
+from server_fakes import real_controllers_console
 
 from controllers.control import Target
 
@@ -16,11 +16,7 @@ API = "/api/v1"
 
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
-    fakes = FakeToolkit()
-    with running_console(tmp_path_factory.mktemp("reach"), fakes,
-                         toolkit=real_controllers_toolkit(fakes)) as app:
-        dataset_id = app.collect(sizes=(60, 60, 60))
-        app.models = {kind: app.train(dataset_id, kind=kind) for kind in ("ssm", "pcc")}
+    with real_controllers_console(tmp_path_factory.mktemp("reach"), ("ssm", "pcc")) as app:
         yield app
 
 

@@ -10,7 +10,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from server_fakes import FakeToolkit, real_controllers_toolkit, running_console
+from server_fakes import (
+    FakeToolkit,
+    real_controllers_console,
+    real_controllers_toolkit,
+    running_console,
+)
 
 from controllers.control.frame import StageFrame
 from hardware.pose import Pose
@@ -21,10 +26,8 @@ API = "/api/v1"
 
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
-    fakes = FakeToolkit()
-    with running_console(tmp_path_factory.mktemp("frame"), fakes,
-                         toolkit=real_controllers_toolkit(fakes)) as app:
-        app.model_id = app.train(app.collect(sizes=(60, 60, 60)), kind="ssm")
+    with real_controllers_console(tmp_path_factory.mktemp("frame"), ("ssm",)) as app:
+        app.model_id = app.models["ssm"]
         yield app
 
 
