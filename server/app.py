@@ -9,7 +9,9 @@ the scene and the REST API share one validation path and one queue.
 
 from __future__ import annotations
 
+import gc
 import logging
+import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import ExitStack, asynccontextmanager
 from typing import Any
@@ -23,10 +25,16 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import ValidationError
 
 from controllers.control import METHOD_KINDS, Target
-from hardware.errors import ConfigError, ConsoleError, UnreachableTargetError
+from hardware.errors import (
+    CameraUnavailableError,
+    ConfigError,
+    ConsoleError,
+    UnreachableTargetError,
+)
 from hardware.pose import Pose
-from hardware.session import RigConfig
+from hardware.session import RigConfig, open_session
 from hardware.version import software_version
+from server.admission import AdmissionMiddleware
 from server.api.schemas import (
     DatasetCollect,
     ExperimentCreate,
@@ -47,7 +55,6 @@ from server.exposure import ExposureMiddleware, ExposurePolicy
 from server.jobs import Toolkit, Worker
 from server.registry import ModelRegistry
 from server.rig import ConsoleRig
-from server.rig_v1 import open_session_v1
 from server.scene.backend import (
     ActiveJob,
     ModelChoice,
@@ -69,9 +76,8 @@ RigOpener = Callable[[RigConfig], ConsoleRig]
 
 
 def open_console_rig(config: RigConfig) -> ConsoleRig:
-    """The app's rig: today's session behind the protocol-1 adapter (server/rig_v1.py);
-    ``hardware.session.open_session`` itself once the hardware branch is merged."""
-    return open_session_v1(config)
+    """The app's rig: ``hardware.session.open_session`` (the simulated bench by default)."""
+    return open_session(config)
 
 
 class ConsoleState:
@@ -89,9 +95,17 @@ class ConsoleState:
         self._last_outcome: TrialOutcome | None = None
 
     # ----------------------------------------------------------------- submissions
+    def _need_camera(self, job: str) -> None:
+        """Refuse at once, by name, a job that needs the tip pose on a rig without camera."""
+        if not self.session.has_camera:
+            raise CameraUnavailableError(
+                f"this rig has no camera ({self.settings.hardware_backend} backend without "
+                f"CATHETER_CAMERA_SOURCE): {job} needs the tip pose from camera images")
+
     def submit_trial(self, request: JobCreate, operator: str) -> int:
-        """Check the model and the target now (clear 4xx), then queue the trial with its
-        stage offset resolved ("auto" becomes the shared rule's number)."""
+        """Check the camera, the model and the target now (clear 4xx), then queue the trial
+        with its stage offset resolved ("auto" becomes the shared rule's number)."""
+        self._need_camera("a trial")
         row = self.registry.resolve(request.controller, request.model_id)
         t = request.target
         offset = self.stage_offset(row, Target(t.x_mm, t.y_mm, t.theta_deg),
@@ -127,8 +141,10 @@ class ConsoleState:
         return lambda name: name in pending or stored(name)
 
     def submit_collect(self, request: DatasetCollect, operator: str) -> int:
+        self._need_camera("a collection")
         taken = self._name_taken("collect", self.registry.dataset_name_taken)
-        name = request.name or self.registry.unique_name("collected", taken)
+        name = request.name or self.registry.unique_name(
+            self.registry.rig_scoped_name("collected"), taken)
         if taken(name):
             raise ConflictError(f"a dataset named {name!r} exists already")
         return self.worker.submit("collect", {**request.model_dump(mode="json"), "name": name},
@@ -146,7 +162,9 @@ class ConsoleState:
                                   operator)
 
     def submit_experiment(self, request: ExperimentCreate, operator: str) -> int:
-        """Check the runner and every controller's model now, then queue the experiment."""
+        """Check the camera, the runner and every controller's model now, then queue the
+        experiment."""
+        self._need_camera("an experiment")
         spec = self.worker.toolkit.experiments.get(request.experiment)
         if spec is None:
             raise UnavailableError(
@@ -175,10 +193,12 @@ class ConsoleState:
         active = self.worker.active
         return HealthPublic(
             version=software_version(), backend=self.settings.hardware_backend,
+            rig_id=self.db.rig_id,
             connected=snap.connected, estop_latched=latch.latched,
             latch_reason=latch.reason, latched_at=latch.latched_at,
             pressures_kpa=list(snap.pressures_kpa), commanded_kpa=list(snap.commanded_kpa),
             vented=snap.vented, sensor_faults=snap.sensor_faults, stage_mm=snap.stage_mm,
+            camera_available=snap.camera_available,
             last_pose=PosePublic.from_pose(snap.last_pose), rig_time_s=snap.time_s,
             active_job_id=None if active is None else active.job_id,
             queued_jobs=len(self.worker.queued_ids()),
@@ -216,7 +236,7 @@ class ConsoleState:
 
     def list_models(self) -> list[ModelChoice]:
         return [ModelChoice(model_id=m.id, kind=m.kind, name=m.name, active=m.is_active)
-                for m in self.registry.list_models()]
+                for m in self.registry.list_models(rig=self.registry.rig_id)]
 
     def latest_state(self) -> SceneState:
         snap = self.worker.snapshot.get()
@@ -225,7 +245,7 @@ class ConsoleState:
             connected=snap.connected, pose=snap.last_pose, pressures_kpa=snap.pressures_kpa,
             stage_mm=snap.stage_mm, estop_latched=latch.latched, latch_reason=latch.reason,
             commanded_kpa=snap.commanded_kpa, vented=snap.vented,
-            backbone_mm=snap.backbone_mm,
+            camera_available=snap.camera_available, backbone_mm=snap.backbone_mm,
             workspace_boundary_mm=self.workspace_outline(None),
             active_job=self._active_job(),
         )
@@ -304,9 +324,9 @@ class ConsoleState:
 def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
                   toolkit: Toolkit, progress: BootstrapProgress | None) -> ConsoleState:
     """Build every part in lifespan order; `stack` tears them down in reverse."""
-    db = Database.from_url(settings.resolved_database_url)
+    db = Database.from_url(settings.resolved_database_url, rig_id=settings.resolved_rig_id)
     stack.callback(db.dispose)
-    migrate.upgrade(db.engine)
+    migrate.upgrade(db.engine, rig_id=db.rig_id)
     with db.session() as s:
         stale = job_store.interrupt_unfinished(s)
     if stale:
@@ -315,8 +335,9 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     session = open_rig(settings.rig_config())
     stack.callback(session.close)
 
-    registry = ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model,
-                             toolkit.build_controller, session.limits, settings.control_period_s)
+    registry = ModelRegistry(db, settings.resolved_artifact_dir, toolkit.load_model,
+                             toolkit.save_model, toolkit.build_controller, session.limits,
+                             settings.control_period_s)
     bootstrap(settings, session, registry, toolkit, progress)
     registry.preload_active()
 
@@ -357,11 +378,19 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         # More threads add no throughput (they share the GIL) but each one delays the
-        # event loop, which answers the e-stop and the health check.
+        # event loop, which answers the e-stop and the health check; a shorter switch
+        # interval bounds each wait of the loop's for the GIL.
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
         with ExitStack() as stack:
+            stack.callback(sys.setswitchinterval, sys.getswitchinterval())
+            sys.setswitchinterval(settings.gil_switch_interval_s)
             app.state.console = build_console(settings, stack, open_rig, toolkit,
                                               bootstrap_progress)
+            # What start-up built lives as long as the console: out of the collector's
+            # sight, a full collection (which stops every thread, the e-stop's too) scans
+            # only what came after, milliseconds instead of a tenth of a second.
+            gc.freeze()
+            stack.callback(gc.unfreeze)
             if on_ready is not None:
                 on_ready(app.state.console)
             yield
@@ -378,9 +407,12 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["GET", "POST", "DELETE"],
                            allow_headers=["Authorization", "Content-Type"])
+    estop_paths = frozenset({f"{API_PREFIX}/estop"})
+    app.add_middleware(AdmissionMiddleware, limit=settings.api_concurrency,
+                       exempt=estop_paths | {f"{API_PREFIX}/health"})
     # Outermost: a foreign Host or a change from a foreign page never reaches the app.
     app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),
-                       open_paths=frozenset({f"{API_PREFIX}/estop"}))
+                       open_paths=estop_paths)
     if settings.static_dir.is_dir():
         app.mount(DASHBOARD_PATH, StaticFiles(directory=settings.static_dir, html=True),
                   name="dashboard")

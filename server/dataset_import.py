@@ -21,6 +21,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import os
 import re
 import shutil
 import sys
@@ -42,6 +43,7 @@ CHILD = (sys.executable, "-m", "server.dataset_import")
 SPOOL_CHUNK_BYTES = 1 << 20
 MAX_CSV_BYTES = 64 * 1024 * 1024
 NAME_PATTERN = r"^[\w.-]+$"
+IMPORT_NICENESS = 10
 
 
 # --------------------------------------------------------------------------- shared checks
@@ -153,7 +155,11 @@ def _raise_for(stdout: bytes, stderr: bytes, returncode: int | None) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The child: stdin -> a spooled CSV -> the dataset folder --out; one JSON line out."""
+    """The child: stdin -> a spooled CSV -> the dataset folder --out; one JSON line out.
+
+    It runs at a lower CPU priority (nice +10): on a machine with few cores a long parse
+    should give way to the console, whose event loop answers the e-stop."""
+    os.nice(IMPORT_NICENESS)
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--name", required=True)

@@ -13,6 +13,7 @@ from hardware.camera.calibration import (
 )
 from hardware.camera.frames import FrameError, FrameSource, OpenCVFrameSource, check_frame
 from hardware.camera.lens import LensModel, calibrate_lens
+from hardware.camera.snapshot import HttpSnapshotFrameSource, open_frame_source
 from hardware.camera.tracker import (
     MARKER_NAMES,
     HsvRange,
@@ -30,6 +31,7 @@ __all__ = [
     "FrameError",
     "FrameSource",
     "HsvRange",
+    "HttpSnapshotFrameSource",
     "LensModel",
     "MarkerGeometryError",
     "MarkerNotVisibleError",
@@ -39,4 +41,5 @@ __all__ = [
     "calibrate_from_board",
     "calibrate_lens",
     "check_frame",
+    "open_frame_source",
 ]

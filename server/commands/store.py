@@ -1,8 +1,9 @@
 """The console's store and registry for a command that runs beside (or without) the server.
 
 The commands that add something the console should list (`catheter import`) open the same
-database and data folder the server uses (settings ``data_dir`` and ``database_url``, from
-``CATHETER_*`` variables, ``--env-file`` or ``--data-dir``), migrated to head.
+database and artifact folder the server uses (settings ``data_dir``, ``artifact_dir``,
+``database_url`` and ``rig_id``, from ``CATHETER_*`` variables, ``--env-file`` or
+``--data-dir``), migrated to head; what they add belongs to the console's rig.
 """
 
 from __future__ import annotations
@@ -35,10 +36,11 @@ def open_registry(settings: Settings) -> Iterator[ModelRegistry]:
     """The console's registry on its migrated database; disposed on the way out."""
     from server.jobs import Toolkit
 
-    db = Database.from_url(settings.resolved_database_url)
+    db = Database.from_url(settings.resolved_database_url, rig_id=settings.resolved_rig_id)
     try:
-        migrate.upgrade(db.engine)
+        migrate.upgrade(db.engine, rig_id=db.rig_id)
         toolkit = Toolkit()
-        yield ModelRegistry(db, settings.data_dir, toolkit.load_model, toolkit.save_model)
+        yield ModelRegistry(db, settings.resolved_artifact_dir, toolkit.load_model,
+                            toolkit.save_model)
     finally:
         db.dispose()

@@ -74,7 +74,7 @@ def _refusal_in_world(error: UnreachableTargetError, target: dict[str, Any], sta
     if error.nearest is None:
         return UnreachableTargetError(
             f"the controller refused target ({target['x_mm']:.2f}, {target['y_mm']:.2f}) mm "
-            f"{where}: its model reaches no such pose")
+            f"{where}: {error}")
     nearest = (round(error.nearest[0] + shift_mm, 2), *error.nearest[1:])
     return UnreachableTargetError(
         f"the controller refused target ({target['x_mm']:.2f}, {target['y_mm']:.2f}) mm "

@@ -27,6 +27,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
 from controllers.control import Workspace
@@ -39,11 +40,15 @@ from hardware.errors import (
 )
 from hardware.limits import SafetyLimits
 from hardware.pose import Pose
+from hardware.session import FaultEvent, RigStatus
 from server.app import create_app
 from server.jobs import ExperimentSpec, Toolkit
-from server.rig import RigStatusView
 from server.settings import Settings
 
+# Run a test (or, as `pytestmark`, a module) on SQLite and on PostgreSQL (conftest.py).
+BOTH_STORES = pytest.mark.parametrize(
+    "database_url", ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)],
+    indirect=True)
 WAIT_S = 15.0
 TOKEN = "s3cret-token-for-tests"
 LOCAL_URL = "http://127.0.0.1"  # the Host the console answers to (TestClient's is foreign)
@@ -55,19 +60,11 @@ def toy_pose(p_kpa: np.ndarray, stage_mm: float) -> Pose:
     return Pose(60.0 + stage_mm - 0.05 * (p1 + p2), 0.5 * (p1 - p2), 0.6 * (p1 - p2))
 
 
-@dataclass(frozen=True)
-class FakeFaultEvent:
-    """A fault the driver recovered (kind timeout, garbled, reconnect, camera)."""
-
-    kind: str
-    message: str
-    time_s: float
-
-
 class FakeSession:
     """A RigSession look-alike on a virtual clock; vent latches like the firmware does."""
 
     is_simulated = True
+    has_camera = True
     n_inputs = 2
     config = SimpleNamespace(control_period_s=0.5)
 
@@ -84,19 +81,20 @@ class FakeSession:
         self.sensor_faults = 0
         self.vents = 0
         self.vent_arrivals_monotonic: list[float] = []
+        self.vent_threads: list[str] = []  # where each VENT line was written
         self.commands: list[tuple[str, Any]] = []
         self.last_pose: Pose | None = None
         self.closed = False
         self.plugged = True  # the port is there (reconnect succeeds)
         self.linked = True  # the session's link works
         self.reconnects = 0
-        self.fault_events: list[FakeFaultEvent] = []
+        self.fault_events: list[FaultEvent] = []
         self.next_error: ConsoleError | None = None
 
     # ----------------------------------------------------------------- fault injection
     def recover_fault(self, kind: str, message: str) -> None:
         """A fault the driver's retries recovered: the job goes on, the event is queued."""
-        self.fault_events.append(FakeFaultEvent(kind, message, self.time_s))
+        self.fault_events.append(FaultEvent(kind, message, self.time_s))
 
     def unplug(self) -> None:
         self.plugged = self.linked = False
@@ -160,7 +158,7 @@ class FakeSession:
         self.reconnects += 1
         self.recover_fault("reconnect", "fake: reopened the port")
 
-    def take_fault_events(self) -> list[FakeFaultEvent]:
+    def take_fault_events(self) -> list[FaultEvent]:
         events, self.fault_events = self.fault_events, []
         return events
 
@@ -182,12 +180,15 @@ class FakeSession:
         self._command("home", None)
         self.stage = 0.0
 
-    def vent(self) -> None:
-        """Immediate by contract: it does not take the session's lock."""
+    def send_vent(self) -> Callable[[], None]:
+        """Immediate by contract: it does not take the session's lock; the firmware latches
+        as the line arrives, and the reply (the callable) is there at once."""
         self.vent_arrivals_monotonic.append(time.monotonic())
+        self.vent_threads.append(threading.current_thread().name)
         self.vents += 1
         self.latched, self.latch_reason, self.vented = True, "estop", True
         self.pressures_kpa = np.zeros(2)
+        return lambda: None
 
     def reset_estop(self) -> None:
         self._link()
@@ -204,12 +205,14 @@ class FakeSession:
     def now_s(self) -> float:
         return self.time_s
 
-    def status(self) -> RigStatusView:
+    def status(self) -> RigStatus:
         self._link()
         p = tuple(self.pressures_kpa.tolist())
-        return RigStatusView(not self.closed, p, p, self.stage, self.latched,
-                             self.latch_reason, self.vented, self.sensor_faults, self.time_s,
-                             self.last_pose)
+        return RigStatus(connected=not self.closed, pressures_kpa=p, stage_mm=self.stage,
+                         estop_latched=self.latched, time_s=self.time_s,
+                         last_pose=self.last_pose, commanded_kpa=p,
+                         latch_reason=self.latch_reason, vented=self.vented,
+                         sensor_faults=self.sensor_faults, camera_available=True)
 
     def backbone_mm(self) -> np.ndarray:
         tip = toy_pose(self.pressures_kpa, self.stage)
@@ -381,6 +384,17 @@ class FakeToolkit:
                        load_model=self.load_model, build_controller=FakeController,
                        make_target=FakeTarget, run_trial=self.run_trial,
                        experiments=experiments or {})
+
+
+def wait_until(condition: Callable[[], Any], what: str, timeout_s: float = WAIT_S) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"never: {what}"
+        time.sleep(0.01)
+
+
+def health(console: Console) -> dict:
+    return console.client.get("/api/v1/health").json()
 
 
 def make_settings(tmp_path: Path, **overrides: Any) -> Settings:

@@ -68,5 +68,5 @@ def test_a_refusal_without_a_point_keeps_the_reason(ready):
     job = console.wait_job(console.post(f"{API}/jobs", json=body).json()["id"])
     assert job["state"] == "failed"
     last = console.state.last_trial_result()
-    assert last.nearest is None and "reaches no such pose" in last.error
+    assert last.nearest is None and "cannot reach that heading" in last.error
     assert "Why:" in trial_markdown(last) and "Nearest" not in trial_markdown(last)

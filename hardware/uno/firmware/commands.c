@@ -75,7 +75,7 @@ static bool refuse_if_latched(reply_t *r, PGM_P verb)
     return true;
 }
 
-static bool refuse_if_sensor_fault(reply_t *r, PGM_P consequence)
+static bool refuse_if_sensor_fault(reply_t *r)
 {
     uint8_t faults = pressure_faults();
     if (!faults)
@@ -89,7 +89,6 @@ static bool refuse_if_sensor_fault(reply_t *r, PGM_P consequence)
     reply_text_P(r, PSTR("pressure sensor of chamber "));
     reply_text_uint(r, chamber);
     reply_text_P(r, PSTR(" not answering"));
-    reply_text_P(r, consequence);
     return true;
 }
 
@@ -185,7 +184,7 @@ static void do_pset(const request_t *rq, reply_t *r)
 
 static void do_pread(const request_t *rq, reply_t *r)
 {
-    if (!expect_count(rq, r, 0, PSTR("PREAD")) || refuse_if_sensor_fault(r, PSTR("")))
+    if (!expect_count(rq, r, 0, PSTR("PREAD")) || refuse_if_sensor_fault(r))
         return;
     int32_t targets[N_CHAMBERS], readings[N_CHAMBERS];
     pressure_snapshot(targets, readings);
@@ -261,8 +260,7 @@ static void do_vent(const request_t *rq, reply_t *r)
 
 static void do_reset(const request_t *rq, reply_t *r)
 {
-    if (!expect_count(rq, r, 0, PSTR("RESET")) ||
-        refuse_if_sensor_fault(r, PSTR("; latch kept until it reads again")))
+    if (!expect_count(rq, r, 0, PSTR("RESET")) || refuse_if_sensor_fault(r))
         return;
     safety_clear();
     reply_ok(r);

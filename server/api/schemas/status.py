@@ -16,6 +16,7 @@ class HealthPublic(BaseModel):
     status: str = "ok"
     version: str
     backend: str
+    rig_id: str = Field(..., description="the rig this console drives (setting rig_id)")
     connected: bool
     estop_latched: bool
     latch_reason: str = Field(..., description="none, estop, watchdog or sensor")
@@ -26,6 +27,8 @@ class HealthPublic(BaseModel):
     sensor_faults: int = Field(..., ge=0, description="bit i: chamber i+1's pressure "
                                "sensor failed its last read")
     stage_mm: float
+    camera_available: bool = Field(..., description="the rig has a camera and its last read "
+                                   "found it there; without one no pose is measured")
     last_pose: PosePublic | None
     rig_time_s: float
     active_job_id: int | None
