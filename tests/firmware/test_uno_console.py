@@ -24,7 +24,7 @@ from tests.firmware.rigs import UnoRig
 
 API = "/api/v1"
 WAIT_S = 30.0
-NO_CAMERA = "this rig session has no camera"
+NO_CAMERA = "this rig has no camera"
 
 
 def toy_csv(trials: int = 2, rows: int = 30) -> bytes:
@@ -85,11 +85,9 @@ def test_the_console_runs_on_the_emulated_board_without_a_camera(
     assert uno.valves_open() == (False, False)  # the start-up's PSET 0 reached the firmware
     assert console.get("/dashboard/").status_code == 200
 
-    # what needs an image ends with an error that names the missing camera
+    # what needs an image is refused at once, with an error that names the missing camera
     collect = console.post(f"{API}/datasets/collect", json={"trial_sizes": [5], "seed": 1})
-    assert collect.status_code == 202, collect.text
-    job = finished(console, collect.json()["id"])
-    assert job["state"] == "failed" and NO_CAMERA in job["message"], job
+    assert collect.status_code == 503 and NO_CAMERA in collect.json()["detail"], collect.text
     imported = console.post(f"{API}/datasets/import", params={"name": "lab"},
                             content=toy_csv(), headers={"Content-Type": "text/csv"})
     assert imported.status_code == 201, imported.text
@@ -99,9 +97,7 @@ def test_the_console_runs_on_the_emulated_board_without_a_camera(
     assert finished(console, train.json()["id"])["state"] == "succeeded"
     trial = console.post(f"{API}/jobs", json={"target": {"x_mm": 58.0, "y_mm": 0.0},
                                              "controller": "ssm"})
-    assert trial.status_code == 202, trial.text
-    job = finished(console, trial.json()["id"])
-    assert job["state"] == "failed" and NO_CAMERA in job["message"], job
+    assert trial.status_code == 503 and NO_CAMERA in trial.json()["detail"], trial.text
     assert max(uno.true_pressures_kpa()) < 1.0  # nothing was pressurised
     health = console.get(f"{API}/health").json()
     assert health["connected"] and not health["estop_latched"]

@@ -36,6 +36,7 @@ API = "/api/v1"
 ROOT = Path(__file__).resolve().parents[2]
 SEED = 5  # the rig's and the simulated bench's that collected the data
 WATCHDOG_MS = 500
+RIG_ID = "bench-5"  # one rig: the simulated bench that collected the data, later served standalone
 STARTUP_S = 120.0
 
 
@@ -51,7 +52,7 @@ class Prepared:
 @pytest.fixture(scope="module")
 def prepared(tmp_path_factory: pytest.TempPathFactory) -> Prepared:
     tmp = tmp_path_factory.mktemp("outside")
-    settings = make_settings(tmp, rig_seed=SEED)
+    settings = make_settings(tmp, rig_seed=SEED, rig_id=RIG_ID)
     with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
         console = Console(client, None, None, {})  # type: ignore[arg-type]
         dataset_id = console.collect(sizes=(60, 60))
@@ -77,7 +78,7 @@ def serial_settings(data_dir: Path, rig: RigProcess, calibration: Path | None) -
     camera = {} if calibration is None else {"camera_source": rig.camera_url,
                                              "calibration_path": calibration}
     return make_settings(data_dir.parent, data_dir=data_dir, hardware_backend="serial",
-                         serial_port=rig.port, **camera)
+                         serial_port=rig.port, rig_id=RIG_ID, **camera)
 
 
 def free_port() -> int:
@@ -92,7 +93,7 @@ def start_console_process(settings: Settings, port: int, log: Path) -> subproces
            "CATHETER_HARDWARE_BACKEND": "serial", "CATHETER_SERIAL_PORT": str(settings.serial_port),
            "CATHETER_CAMERA_SOURCE": str(settings.camera_source),
            "CATHETER_CALIBRATION_PATH": str(settings.calibration_path),
-           "CATHETER_TRIAL_STEPS": "40", "CATHETER_BOOTSTRAP": "off",
+           "CATHETER_RIG_ID": RIG_ID, "CATHETER_TRIAL_STEPS": "40", "CATHETER_BOOTSTRAP": "off",
            "CATHETER_SCENE_ENABLED": "false", "CATHETER_PORT": str(port)}
     with log.open("w") as out:
         return subprocess.Popen([sys.executable, "-m", "server.cli", "serve"], cwd=ROOT,
