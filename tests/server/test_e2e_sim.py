@@ -109,34 +109,42 @@ def test_exp1_runs_as_a_job_and_its_table_matches_the_report(tmp_path):
 
 
 def test_phantom_target_t3_with_the_auto_offset_lands_within_3_mm(tmp_path):
-    """Issue 12: T3 lies beyond the bending workspace. The auto offset (Exp 2's
-    intermediate-pose rule) makes it reachable for the API's check; the worker homes the
-    stage, plans in the model's frame to the aim short of T3, moves the stage by the offset,
-    scores the final pose against T3 itself and returns the stage home."""
+    """Issue 12, with its own request (NNKM, "auto"): T3 lies beyond the bending workspace.
+    The auto offset (Exp 2's intermediate-pose rule) makes it reachable for the API's check;
+    the worker homes the stage, plans in the model's frame to the aim short of T3, moves the
+    stage by the offset, scores the final pose against T3 itself and returns the stage home.
+
+    The trial starts at rest, as on a fresh rig: on the ticked bench no time passes while
+    the console is idle, so the collection's last pressures would still be in the chambers
+    (and a plan from there is not the one an operator's first click gets)."""
     from controllers.phantom import load_phantom
 
     settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off")
     with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
-        collect_and_train(client, "pcc", activate=True)
+        collect_and_train(client, "nink", activate=True)
         t3 = next(t for t in load_phantom().targets if t.id == 3)
         console = client.app.state.console
         fixed = console.check_target(target_x_mm=t3.x_mm, target_y_mm=t3.y_mm,
-                                     target_theta_deg=t3.theta_deg, controller="pcc",
+                                     target_theta_deg=t3.theta_deg, controller="nnkm",
                                      model_id=None, stage_offset_mm=0.0)
         assert not fixed.reachable and "outside" in fixed.message
         auto = console.check_target(target_x_mm=t3.x_mm, target_y_mm=t3.y_mm,
-                                    target_theta_deg=t3.theta_deg, controller="pcc",
+                                    target_theta_deg=t3.theta_deg, controller="nnkm",
                                     model_id=None, stage_offset_mm=None)
         assert auto.reachable, auto.message
         assert 0.0 < auto.stage_offset_mm <= settings.limits.stage_max_mm
+        with console.session.claim("test: rest"):  # zero targets since the collection
+            console.session.wait_s(5.0)
+            assert max(console.session.read_pressures_kpa()) < 1.0
 
         r = client.post(f"{API}/jobs", json={
             "target": {"x_mm": t3.x_mm, "y_mm": t3.y_mm, "theta_deg": t3.theta_deg},
-            "controller": "pcc", "stage_offset_mm": "auto"})
+            "controller": "nnkm", "stage_offset_mm": "auto"})
         assert r.status_code == 202, r.text
         job = wait(client, r.json()["id"])
         assert job["state"] == "succeeded", job
         trial = client.get(f"{API}/trials/{job['result']['trial_id']}").json()
+        assert max(trial["samples"][0]["measured_kpa"]) < 1.0  # it started at rest
         assert trial["position_error_mm"] < 3.0, trial["final_pose"]
         assert trial["target"]["x_mm"] == pytest.approx(t3.x_mm)
         assert trial["stage_offset_mm"] == pytest.approx(auto.stage_offset_mm)
