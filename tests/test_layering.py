@@ -18,6 +18,8 @@ PUBLIC_HARDWARE = {
     "hardware.collect",
     "hardware.version",
     "hardware.firmware.standalone",  # `catheter emulate`: the standalone rig program
+    "hardware.rig_check",  # bring-up checks through the session, like collect
+    "hardware.camera",  # calibration and frame sources, for `catheter calibrate`
 }
 
 

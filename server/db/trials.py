@@ -111,6 +111,16 @@ def finished_trials(session: Session, where: TrialFilter) -> list[TrialRow]:
     return list(session.scalars(query.order_by(TrialRow.id)))
 
 
+def ended_interactive_trials(session: Session, rig: str | None = None) -> list[TrialRow]:
+    """Trials outside any experiment that are no longer running (of one rig when `rig` is
+    given), oldest first."""
+    query = select(TrialRow).where(TrialRow.experiment.is_(None),
+                                   TrialRow.status != "running")
+    if rig is not None:
+        query = query.where(TrialRow.rig_id == rig)
+    return list(session.scalars(query.order_by(TrialRow.id)))
+
+
 def latest_finished(session: Session) -> TrialRow | None:
     """The newest trial of this rig that is no longer running (what its 3D console shows)."""
     query = (select(TrialRow).where(TrialRow.status != "running",

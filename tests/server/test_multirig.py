@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 from server_fakes import BOTH_STORES, Console, FakeToolkit, running_console
 
-from server.db import catalog
 from server.db import jobs as job_store
 from server.db import trials as trial_store
 from server.db.engine import Database
@@ -63,6 +62,10 @@ def test_each_rig_stamps_its_rows_and_the_lists_filter_by_rig(tmp_path, database
         for rig in RIGS:  # the summary of one rig's trials (rigs are different catheters)
             table = a.get(f"{API}/summary/table1", params={"experiment": "", "rig": rig}).json()
             assert [(row["controller"], row["n_trials"]) for row in table] == [("ssm", 1)]
+            counted = a.get(f"{API}/summary/interactive", params={"rig": rig}).json()
+            assert [(row["controller"], row["n_trials"]) for row in counted] == [("ssm", 1)]
+        every = a.get(f"{API}/summary/interactive").json()  # each rig's model, one row each
+        assert sorted(row["model_id"] for row in every) == sorted(m for _, m in made.values())
         assert a.get(f"{API}/trials", params={"rig": "rig-c"}).json()["total"] == 0
         assert a.get(f"{API}/trials", params={"rig": "no/such"}).status_code == 422
         exported = a.get(f"{API}/trials/export.csv", params={"rig": "rig-b"}).text
@@ -88,8 +91,7 @@ def test_active_models_and_the_workspace_are_chosen_per_rig(tmp_path, database_u
             controllers = {c["name"]: c for c in console.client.get(f"{API}/controllers").json()}
             assert controllers["ssm"]["active_model_id"] == model_id  # both are active
             assert console.wait_job(console.submit())["params"]["model_id"] == model_id
-            with console.state.db.session() as s:
-                assert catalog.workspace_dataset_id(s) == dataset_id
+            assert console.state.registry.scene_model().id == model_id  # the drawn outline's
             assert [m.model_id for m in console.state.list_models()] == [model_id]
         a, b = rigs["rig-a"], rigs["rig-b"]
         r = b.post(f"{API}/models/{made['rig-a'][1]}/activate")
@@ -216,10 +218,12 @@ def test_a_console_without_the_shared_artifact_folder_says_which_setting(tmp_pat
         job = b.wait_job(r.json()["id"])
         assert job["state"] == "failed" and "CATHETER_ARTIFACT_DIR" in job["error"]
         assert "rig 'rig-a'" in job["error"]
+        # A trial's check needs the model's workspace, so it is refused before it is queued.
         r = b.post(f"{API}/jobs", json={"target": {"x_mm": 60.0, "y_mm": 0.0},
                                         "controller": "ssm", "model_id": model_id})
-        job = b.wait_job(r.json()["id"])
-        assert job["state"] == "failed" and "CATHETER_ARTIFACT_DIR" in job["error"]
+        assert r.status_code == 503 and "CATHETER_ARTIFACT_DIR" in r.json()["detail"], r.text
+        jobs = b.client.get(f"{API}/jobs", params={"rig": "rig-b"}).json()["items"]
+        assert [j["kind"] for j in jobs] == ["train"]  # nothing queued for the trial
 
 
 def test_the_rig_id_setting_and_its_default(monkeypatch):
