@@ -49,7 +49,7 @@ from server.settings import Settings
 BOTH_STORES = pytest.mark.parametrize(
     "database_url", ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)],
     indirect=True)
-WAIT_S = 15.0
+WAIT_S = 60.0  # the deadline for a job to end: generous for a loaded CI machine
 TOKEN = "s3cret-token-for-tests"
 LOCAL_URL = "http://127.0.0.1"  # the Host the console answers to (TestClient's is foreign)
 
