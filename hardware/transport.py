@@ -73,8 +73,10 @@ class Transport(ABC):
     def read_line(self, deadline: float, max_bytes: int) -> bytes:
         """The next whole line (newline included), read before `deadline` (time.monotonic).
 
-        DeviceTimeoutError when nothing arrived; MalformedLineError when only part of a line
-        arrived or no newline came within `max_bytes` (the bytes are dropped either way).
+        DeviceTimeoutError when no whole line arrived in time: a part of one is kept, as a
+        slow link (a loaded host, the firmware in simavr) finishes it later and the retry that
+        follows takes it whole (a retry re-sends the same seq). MalformedLineError when no
+        newline came within `max_bytes` (those bytes are dropped).
         """
         started = time.perf_counter()
         while (end := self._buffer.find(b"\n")) < 0:
@@ -85,11 +87,9 @@ class Transport(ABC):
                                          f"{junk[:max_bytes]!r}")
             chunk = self._read_chunk(deadline)
             if not chunk:
-                partial = bytes(self._buffer)
-                self._buffer.clear()
-                if partial:
-                    raise MalformedLineError(f"{self.name}: partial line, no newline before "
-                                             f"the deadline: {partial!r}")
+                if self._buffer:
+                    raise DeviceTimeoutError(f"{self.name}: part of a line before the deadline, "
+                                             f"kept for the next read: {bytes(self._buffer)!r}")
                 raise DeviceTimeoutError(f"{self.name}: nothing received before the deadline")
             self._buffer += chunk
         line = bytes(self._buffer[: end + 1])

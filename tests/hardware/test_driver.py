@@ -156,13 +156,21 @@ def test_no_retries_means_one_attempt() -> None:
     "bad_reply",
     [
         b"2 OK 1.000 2.000*00\n",  # wrong checksum
-        b"2 OK 1.000 2.0",  # partial line: no newline before the deadline
         encode_frame(0, ("ERR", "1", "checksum", "mismatch")),  # our line reached it garbled
         encode_frame(0, ("ERR", "2", "no", "checksum")),
     ],
 )
 def test_garbled_replies_and_unreadable_requests_are_retried(bad_reply: bytes) -> None:
     driver, transport = open_driver(("PREAD", bad_reply), ("PREAD", "OK 1.000 2.000"))
+    np.testing.assert_array_equal(driver.read_pressures_kpa(), [1.0, 2.0])
+    transport.assert_all_used()
+
+
+def test_a_reply_cut_by_the_deadline_is_kept_and_completed_on_the_retry() -> None:
+    """A slow link delivers part of a line before the deadline and the rest after it: the
+    part is kept, and the retry (the same seq) takes the whole line, not a garbled tail."""
+    whole = encode_frame(3, ("OK", "1.000", "2.000"))  # PREAD is the third request
+    driver, transport = open_driver(("PREAD", whole[:7]), ("PREAD", whole[7:]))
     np.testing.assert_array_equal(driver.read_pressures_kpa(), [1.0, 2.0])
     transport.assert_all_used()
 
