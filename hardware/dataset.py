@@ -244,15 +244,17 @@ class Dataset:
         input_columns: Sequence[str],
         state_columns: Sequence[str],
         manifest: dict[str, Any] | None = None,
+        origin: str | None = None,
     ) -> Dataset:
-        """Parse a CSV recorded here or elsewhere; every error names its line and column."""
+        """Parse a CSV recorded here or elsewhere (UTF-8, a byte-order mark allowed); every
+        error names `origin` (default: the path), its line and column."""
         path = Path(path)
         if not path.is_file():
             raise DatasetError(f"CSV file {path} does not exist")
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
+        where = origin or str(path)
+        rows = _csv_rows(path.read_bytes(), where)
         if not rows:
-            raise DatasetError(f"{path} is empty")
+            raise DatasetError(f"{where} is empty")
         header = tuple(name.strip() for name in rows[0])
         body = []
         for lineno, row in enumerate(rows[1:], start=2):
@@ -260,7 +262,7 @@ class Dataset:
                 continue
             if len(row) != len(header):
                 raise DatasetError(
-                    f"{path} line {lineno}: {len(row)} fields, the header has {len(header)}"
+                    f"{where} line {lineno}: {len(row)} fields, the header has {len(header)}"
                 )
             values = []
             for name, cell in zip(header, row, strict=True):
@@ -268,17 +270,18 @@ class Dataset:
                     values.append(float(cell))
                 except ValueError:
                     raise DatasetError(
-                        f"{path} line {lineno}, column '{name}': {cell!r} is not a number"
+                        f"{where} line {lineno}, column '{name}': {_cell(cell)} is not a "
+                        "number"
                     ) from None
             body.append(values)
         if not body:
-            raise DatasetError(f"{path} has a header but no samples")
+            raise DatasetError(f"{where} has a header but no samples")
         table = np.array(body, dtype=float)
         try:
             return cls(header, table, tuple(input_columns), tuple(state_columns),
                        dict(manifest or {}))
         except DatasetError as e:
-            raise DatasetError(f"{path}: {e}") from e
+            raise DatasetError(f"{where}: {e}") from e
 
     @classmethod
     def import_csv(
@@ -287,11 +290,36 @@ class Dataset:
         input_columns: Sequence[str],
         state_columns: Sequence[str],
         source: str = "imported",
+        origin: str | None = None,
     ) -> Dataset:
-        """Import data recorded elsewhere; the manifest records where it came from."""
-        ds = cls.read_csv(path, input_columns, state_columns,
-                          {"source": source, "imported_from": str(path)})
-        return ds
+        """Import data recorded elsewhere; the manifest records where it came from
+        (`origin`, the file's name where it was recorded; default: the path)."""
+        where = origin or str(path)
+        return cls.read_csv(path, input_columns, state_columns,
+                            {"source": source, "imported_from": where}, origin=where)
+
+
+CELL_SHOWN_CHARS = 40  # a bad cell is quoted in the error up to this length
+
+
+def _cell(cell: str) -> str:
+    return repr(cell) if len(cell) <= CELL_SHOWN_CHARS else f"{cell[:CELL_SHOWN_CHARS]!r}..."
+
+
+def _csv_rows(data: bytes, where: str) -> list[list[str]]:
+    """The rows of a UTF-8 CSV; a byte that is not UTF-8, an unterminated quote or an
+    oversized field is a DatasetError naming its line."""
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        raise DatasetError(f"{where} line {line}: byte 0x{data[e.start]:02x} is not UTF-8 "
+                           "text (save the CSV as UTF-8)") from None
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    try:
+        return list(reader)
+    except csv.Error as e:
+        raise DatasetError(f"{where} line {reader.line_num}: malformed CSV: {e}") from None
 
 
 def _format_number(value: float) -> str:

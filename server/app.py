@@ -339,14 +339,17 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
                 on_ready(app.state.console)
             yield
 
-    from server.api.errors import install_error_handlers
+    from server.api.docs import install_docs
+    from server.api.errors import InternalErrorMiddleware, install_error_handlers
     from server.api.router import api_router
 
-    app = FastAPI(title="Catheter console", version=software_version(), lifespan=lifespan,
-                  docs_url=DOCS_URL, redoc_url=None, openapi_url=OPENAPI_URL)
+    title = "Catheter console"
+    app = FastAPI(title=title, version=software_version(), lifespan=lifespan,
+                  docs_url=None, redoc_url=None, openapi_url=OPENAPI_URL)
     app.state.settings = settings
     install_error_handlers(app)
     app.include_router(api_router, prefix=API_PREFIX)
+    install_docs(app, DOCS_URL, OPENAPI_URL, title)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["GET", "POST", "DELETE"],
@@ -354,9 +357,12 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
     estop_paths = frozenset({f"{API_PREFIX}/estop"})
     app.add_middleware(AdmissionMiddleware, limit=settings.api_concurrency,
                        exempt=estop_paths | {f"{API_PREFIX}/health"})
-    # Outermost: a foreign Host or a change from a foreign page never reaches the app.
+    # Outermost but one: a foreign Host or a change from a foreign page never reaches the
+    # app.
     app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),
                        open_paths=estop_paths)
+    # Outside everything: a bug's 500 in the error body, and the connection kept.
+    app.add_middleware(InternalErrorMiddleware)
     if settings.static_dir.is_dir():
         app.mount(DASHBOARD_PATH, StaticFiles(directory=settings.static_dir, html=True),
                   name="dashboard")

@@ -32,8 +32,9 @@ IMPORT_NICENESS = 10
 
 async def import_csv_stream(chunks: AsyncIterator[bytes], out: Path, *, name: str,
                             input_columns: Sequence[str], state_columns: Sequence[str],
-                            source: str, max_bytes: int) -> None:
-    """Feed `chunks` (the CSV) to a child that writes the dataset folder `out`.
+                            source: str, origin: str, max_bytes: int) -> None:
+    """Feed `chunks` (the CSV) to a child that writes the dataset folder `out`; `origin`
+    (the uploaded file's name) is what the errors and the manifest's imported_from name.
 
     Raises DatasetError naming the problem: an empty or too large body, a malformed CSV.
     Nothing here blocks the event loop; on any failure the child is killed and `out` is
@@ -41,7 +42,7 @@ async def import_csv_stream(chunks: AsyncIterator[bytes], out: Path, *, name: st
     """
     process = await asyncio.create_subprocess_exec(
         *CHILD, "--out", str(out), "--name", name, "--inputs", ",".join(input_columns),
-        "--states", ",".join(state_columns), "--source", source,
+        "--states", ",".join(state_columns), "--source", source, "--origin", origin,
         stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
         stderr=asyncio.subprocess.PIPE)
     try:
@@ -100,18 +101,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--inputs", required=True)
     parser.add_argument("--states", required=True)
     parser.add_argument("--source", required=True)
+    parser.add_argument("--origin", required=True)
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{args.name}.csv"
+        path = Path(tmp) / "upload.csv"
         with path.open("wb") as spool:
             shutil.copyfileobj(sys.stdin.buffer, spool, SPOOL_CHUNK_BYTES)
         try:
             dataset = Dataset.import_csv(path, _columns(args.inputs), _columns(args.states),
-                                         source=args.source)
+                                         source=args.source, origin=args.origin)
             dataset.save(args.out)
         except DatasetError as e:
-            detail = str(e).replace(f"{tmp}/", "")  # the spool's folder means nothing
-            print(json.dumps({"error": "DatasetError", "detail": detail}))
+            print(json.dumps({"error": "DatasetError", "detail": str(e)}))
             return 1
     print(json.dumps({"ok": True}))
     return 0

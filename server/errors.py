@@ -31,5 +31,9 @@ class UnavailableError(ConsoleError, RuntimeError):
     """A feature this build or this rig does not offer (no experiment runner installed)."""
 
 
+class HeaderError(ConsoleError, ValueError):
+    """A request header the console cannot read (an X-Operator that is not UTF-8)."""
+
+
 class QueryError(ConsoleError, ValueError):
     """A list query the console cannot answer (sorting by a field that does not exist)."""

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from server.api.deps import require_operator
+from server.api.responses import document_errors
 from server.api.routes import (
     controllers,
     datasets,
@@ -30,4 +32,5 @@ from server.api.routes import (
 api_router = APIRouter()
 for module in (health, estop, jobs, models, datasets, controllers, trials, summary,
                experiments, stream, rigs):
+    document_errors(module.router, require_operator)
     api_router.include_router(module.router)

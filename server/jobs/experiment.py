@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from typing import Any
 
 from controllers.control import METHOD_KINDS
@@ -55,6 +56,8 @@ def run_experiment_job(ctx: JobContext) -> dict[str, Any]:
     except BaseException as e:
         for recorder in open_trial.values():  # the attempt it stopped in
             recorder.fail(e)
+        # Its trials and samples stay in the store; a report of half a run is no artifact
+        shutil.rmtree(out_dir, ignore_errors=True)
         raise
     files = {k: str(v) for k, v in getattr(outcome, "files", {}).items()}
     return {"experiment": name, "trial_ids": trial_ids, "files": files}

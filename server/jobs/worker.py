@@ -226,10 +226,15 @@ class Worker:
                                  commanded_kpa=(0.0,) * self.session.n_inputs)
 
     def reset_estop(self) -> None:
-        """Clear the latch in the firmware and here, once nothing is still stopping."""
-        if not (self.latch.is_set() or self.snapshot.get().estop_latched):
-            raise ConflictError("nothing to reset: the e-stop is not latched")
+        """Clear the latch in the firmware and here, once nothing is still stopping.
+
+        Latched means the console's latch (what health and GET /estop show), or, with no
+        job running, the firmware's as last read; a job's snapshot may be stale, so while
+        one runs only the console's latch counts."""
         active = self.active
+        firmware_latched = active is None and self.snapshot.get().estop_latched
+        if not (self.latch.is_set() or firmware_latched):
+            raise ConflictError("nothing to reset: the e-stop is not latched")
         if active is not None:
             raise ConflictError(f"job {active.job_id} is still stopping after the e-stop; "
                                 "retry shortly")

@@ -67,11 +67,13 @@ class LiveConsole:
 def live_console(tmp_path: Path, simulated_bench: bool = False,
                  **overrides: Any) -> Iterator[LiveConsole]:
     if simulated_bench:
-        settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, bootstrap="paper",
-                                 trial_steps=40, **overrides)
+        settings = make_settings(tmp_path, **{"scene_enabled": True, "viser_port": 0,
+                                              "bootstrap": "paper", "trial_steps": 40,
+                                              **overrides})
         app = create_app(settings)
     else:
-        settings = make_settings(tmp_path, scene_enabled=True, viser_port=0, **overrides)
+        settings = make_settings(tmp_path, **{"scene_enabled": True, "viser_port": 0,
+                                              **overrides})
         session = FakeSession()
         app = create_app(settings, open_rig=lambda _config: session,
                          toolkit=FakeToolkit().toolkit())

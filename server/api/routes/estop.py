@@ -17,6 +17,7 @@ from fastapi import APIRouter
 
 from hardware.errors import ConsoleError, DeviceTimeoutError
 from server.api.deps import ConsoleDep, OperatorDep
+from server.api.responses import errors
 from server.api.schemas import EStopPublic
 from server.errors import UnavailableError
 
@@ -50,7 +51,7 @@ async def trigger_estop(console: ConsoleDep) -> EStopPublic:
     return _public(console, stop.cancelled_job_ids)
 
 
-@router.post("/reset", response_model=EStopPublic)
+@router.post("/reset", response_model=EStopPublic, responses=errors(409))
 def reset_estop(console: ConsoleDep, _operator: OperatorDep) -> EStopPublic:
     """Commands the rig (RESET), so it runs in the thread pool, not on the event loop."""
     console.worker.reset_estop()

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Query, status
+from fastapi import APIRouter, status
 
 from server.api.deps import ConsoleDep, OperatorDep
+from server.api.params import IdPath, LimitQuery, OffsetQuery
+from server.api.responses import errors
 from server.api.schemas import JobCreate, JobPublic, JobState, Page
 from server.api.schemas.rigs import RigQuery
 from server.db import jobs as job_store
@@ -17,7 +19,8 @@ def job_public(console: ConsoleDep, job_id: int) -> JobPublic:
         return JobPublic.model_validate(job_store.get_job(s, job_id))
 
 
-@router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=JobPublic)
+@router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=JobPublic,
+             responses=errors(404, 409))
 def submit_job(request: JobCreate, console: ConsoleDep, operator: OperatorDep) -> JobPublic:
     """Queue an open-loop trial; the target and model are checked before it is queued."""
     return job_public(console, console.submit_trial(request, operator))
@@ -25,7 +28,7 @@ def submit_job(request: JobCreate, console: ConsoleDep, operator: OperatorDep) -
 
 @router.get("", response_model=Page[JobPublic])
 def list_jobs(console: ConsoleDep, state: JobState | None = None,
-              offset: int = Query(0, ge=0), limit: int = Query(50, ge=1, le=500),
+              offset: OffsetQuery = 0, limit: LimitQuery = 50,
               rig: RigQuery = None) -> Page[JobPublic]:
     with console.db.session() as s:
         rows, total = job_store.list_jobs(s, state, offset, limit, rig)
@@ -33,13 +36,13 @@ def list_jobs(console: ConsoleDep, state: JobState | None = None,
     return Page[JobPublic](items=items, total=total, offset=offset, limit=limit)
 
 
-@router.get("/{job_id}", response_model=JobPublic)
-def get_job(job_id: int, console: ConsoleDep) -> JobPublic:
+@router.get("/{job_id}", response_model=JobPublic, responses=errors(404))
+def get_job(job_id: IdPath, console: ConsoleDep) -> JobPublic:
     return job_public(console, job_id)
 
 
-@router.post("/{job_id}/cancel", response_model=JobPublic)
-def cancel_job(job_id: int, console: ConsoleDep, _operator: OperatorDep) -> JobPublic:
+@router.post("/{job_id}/cancel", response_model=JobPublic, responses=errors(404, 409))
+def cancel_job(job_id: IdPath, console: ConsoleDep, _operator: OperatorDep) -> JobPublic:
     """A queued job ends at once; a running one stops before its next rig command. Another
     rig's job is 409: only the console that drives that rig can stop it."""
     with console.db.session() as s:

@@ -8,6 +8,7 @@ from fastapi import APIRouter
 
 from controllers.metrics_tables import table1_row, table2_row
 from server.api.deps import ConsoleDep
+from server.api.params import ExperimentQuery
 from server.api.schemas import Table1Row, Table2Row
 from server.api.schemas.rigs import RigQuery
 from server.db import trials as trial_store
@@ -28,7 +29,7 @@ def _by_controller(console: ConsoleDep, experiment: str | None,
 
 
 @router.get("/table1", response_model=list[Table1Row])
-def table1(console: ConsoleDep, experiment: str | None = "exp1",
+def table1(console: ConsoleDep, experiment: ExperimentQuery = "exp1",
            rig: RigQuery = None) -> list[Table1Row]:
     """Position errors per controller (AVG, STD, MAX, Acc 1.5 / 3.5 mm) of the succeeded
     trials of `experiment` (omit it with ?experiment= for every trial), of one rig with
@@ -38,7 +39,7 @@ def table1(console: ConsoleDep, experiment: str | None = "exp1",
 
 
 @router.get("/table2", response_model=list[Table2Row])
-def table2(console: ConsoleDep, experiment: str | None = "exp2",
+def table2(console: ConsoleDep, experiment: ExperimentQuery = "exp2",
            rig: RigQuery = None) -> list[Table2Row]:
     """Position and orientation AVG/STD and mean time to stable per controller (of one rig
     with ?rig=)."""

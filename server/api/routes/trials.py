@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import csv
 import io
-from datetime import datetime
-from typing import Annotated, Any
+from datetime import UTC, datetime
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 
 from server.api.deps import ConsoleDep
+from server.api.params import ExperimentQuery, IdPath, LimitQuery, OffsetQuery
+from server.api.responses import errors
 from server.api.schemas import Page, PosePublic, TrialDetail, TrialPublic, TrialSamplePublic
+from server.api.schemas.common import DB_INT_MAX, ControllerName, JobState
 from server.api.schemas.rigs import RigQuery
 from server.db import trials as trial_store
 from server.db.tables import TrialRow, TrialSampleRow
+from server.errors import QueryError
 
 router = APIRouter(prefix="/trials", tags=["trials"])
 
@@ -33,24 +37,41 @@ TRIAL_CSV_COLUMNS = (
 )
 
 
+WHEN = ("ISO 8601: a date, or a date and time; without a time zone it is UTC")
+
+
+def _utc(value: datetime | None) -> datetime | None:
+    """A time without a zone (``2026-12-16``, ``2026-12-16T22:30:00``) is taken as UTC."""
+    if value is None:
+        return None
+    try:
+        return value.replace(tzinfo=value.tzinfo or UTC).astimezone(UTC)
+    except OverflowError:
+        raise QueryError(f"{value.isoformat()} is outside the years 1 to 9999 in UTC") from None
+
+
 def trial_filter(
-    since: Annotated[datetime | None, Query(description="started at or after (ISO 8601)")] = None,
-    until: Annotated[datetime | None, Query(description="started before (ISO 8601)")] = None,
-    controller: str | None = None,
-    model_id: int | None = None,
-    status: str | None = None,
-    experiment: str | None = None,
+    since: Annotated[datetime | None, Query(description=f"started at or after ({WHEN})")] = None,
+    until: Annotated[datetime | None, Query(description=f"started before ({WHEN})")] = None,
+    controller: ControllerName | None = None,
+    model_id: Annotated[int | None, Query(ge=1, le=DB_INT_MAX)] = None,
+    status: JobState | None = None,
+    experiment: ExperimentQuery = None,
     rig: RigQuery = None,
 ) -> trial_store.TrialFilter:
-    return trial_store.TrialFilter(since, until, controller, model_id, status, experiment, rig)
+    return trial_store.TrialFilter(_utc(since), _utc(until), controller, model_id, status,
+                                   experiment, rig)
 
 
 FilterDep = Annotated[trial_store.TrialFilter, Depends(trial_filter)]
 
+SortKey = Literal[tuple(f"{sign}{name}" for name in trial_store.SORTABLE_FIELDS
+                        for sign in ("", "-"))]  # type: ignore[valid-type]
+
 
 def trial_sort(
-    sort: Annotated[str, Query(description="a field (" + ", ".join(trial_store.SORTABLE_FIELDS)
-                               + "); a leading '-' sorts descending; NULLs come last")] = "-id",
+    sort: Annotated[SortKey, Query(description="a field; a leading '-' sorts descending; "
+                                               "NULLs come last")] = "-id",
 ) -> trial_store.TrialSort:
     return trial_store.TrialSort.parse(sort)
 
@@ -100,8 +121,7 @@ def _pair(values: list[Any] | None) -> list[Any]:
 
 @router.get("", response_model=Page[TrialPublic])
 def list_trials(console: ConsoleDep, where: FilterDep, sort: SortDep,
-                offset: int = Query(0, ge=0),
-                limit: int = Query(50, ge=1, le=500)) -> Page[TrialPublic]:
+                offset: OffsetQuery = 0, limit: LimitQuery = 50) -> Page[TrialPublic]:
     """Newest first unless `sort` says otherwise."""
     with console.db.session() as s:
         rows, total = trial_store.list_trials(s, where, offset, limit, sort)
@@ -123,8 +143,8 @@ def _csv_value(value: Any) -> Any:
     return value.isoformat() if isinstance(value, datetime) else value
 
 
-@router.get("/{trial_id}", response_model=TrialDetail)
-def get_trial(trial_id: int, console: ConsoleDep) -> TrialDetail:
+@router.get("/{trial_id}", response_model=TrialDetail, responses=errors(404))
+def get_trial(trial_id: IdPath, console: ConsoleDep) -> TrialDetail:
     """One trial with its commanded and measured pressures, predicted and measured poses."""
     with console.db.session() as s:
         row = trial_store.get_trial(s, trial_id, with_samples=True)
@@ -133,8 +153,8 @@ def get_trial(trial_id: int, console: ConsoleDep) -> TrialDetail:
 
 
 @router.get("/{trial_id}/samples.csv", response_class=Response,
-            responses={200: {"content": {"text/csv": {}}}})
-def export_samples(trial_id: int, console: ConsoleDep) -> Response:
+            responses={200: {"content": {"text/csv": {}}}, **errors(404)})
+def export_samples(trial_id: IdPath, console: ConsoleDep) -> Response:
     """One trial's time series as CSV (units in the column names)."""
     with console.db.session() as s:
         row = trial_store.get_trial(s, trial_id, with_samples=True)

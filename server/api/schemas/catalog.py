@@ -3,11 +3,25 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
-from server.api.schemas.common import ControllerName, ModelKind, PublicModel, StrictModel
+from server.api.schemas.common import (
+    ControllerName,
+    ModelKind,
+    Name,
+    PublicModel,
+    RowId,
+    Seed,
+    StrictModel,
+    TrainingPreset,
+)
+
+MAX_TRIAL_SAMPLES = 5_000
+"""Samples per collected trial, at most (2,500 s of rig time at 2 Hz; the paper's are 586)."""
+MAX_COLLECT_SAMPLES = 20_000
+"""Samples per collection, at most (about 2.8 hours of rig time at 2 Hz)."""
 
 
 class DatasetPublic(PublicModel):
@@ -30,12 +44,21 @@ class DatasetPublic(PublicModel):
 class DatasetCollect(StrictModel):
     """Collect a dataset with the paper's random-walk protocol (section IV-B) as a job."""
 
-    name: str | None = Field(None, min_length=1, max_length=120, pattern=r"^[\w.-]+$")
-    trial_sizes: list[int] = Field(
+    name: Name | None = None
+    trial_sizes: list[Annotated[int, Field(ge=2, le=MAX_TRIAL_SAMPLES)]] = Field(
         [500, 500, 500, 500, 586], min_length=1, max_length=50,
-        description="samples per trial at 2 Hz (paper: 500, 500, 500, 500, 586)",
+        description=f"samples per trial at 2 Hz (paper: 500, 500, 500, 500, 586); each 2 to "
+                    f"{MAX_TRIAL_SAMPLES}, at most {MAX_COLLECT_SAMPLES} in all",
     )
-    seed: int = Field(0, ge=0)
+    seed: Seed = 0
+
+    @model_validator(mode="after")
+    def _bounded(self) -> DatasetCollect:
+        total = sum(self.trial_sizes)
+        if total > MAX_COLLECT_SAMPLES:
+            raise ValueError(f"trial_sizes add up to {total} samples; a collection takes at "
+                             f"most {MAX_COLLECT_SAMPLES}")
+        return self
 
 
 class ModelPublic(PublicModel):
@@ -62,11 +85,11 @@ class ModelDetail(ModelPublic):
 class ModelTrain(StrictModel):
     """Train a model of `kind` on a stored dataset as a job."""
 
-    dataset_id: int
+    dataset_id: RowId
     kind: ModelKind
-    name: str | None = Field(None, min_length=1, max_length=120, pattern=r"^[\w.-]+$")
-    preset: str = Field("fast", min_length=1, max_length=40)
-    seed: int = Field(0, ge=0)
+    name: Name | None = None
+    preset: TrainingPreset = "fast"
+    seed: Seed = 0
     position_only: bool = Field(False, description="states x_mm, y_mm only (Exp 1)")
     activate: bool = Field(False, description="make it its kind's active model when done")
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Generic, Literal, TypeVar
+from typing import Annotated, Generic, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -13,7 +13,21 @@ ModelKind = Literal["nink", "link", "mbkm", "ssm", "pcc"]
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled", "interrupted"]
 JobKind = Literal["trial", "collect", "train", "experiment"]
 
+TrainingPreset = Literal["fast", "paper"]  # controllers.training.PRESETS (a test checks)
+
 ItemT = TypeVar("ItemT")
+
+DB_INT_MAX = 2**63 - 1
+"""The largest integer the store holds (a signed 64-bit INTEGER / BIGINT): ids, offsets and
+seeds above it are refused with a 422 instead of failing in the database."""
+
+RowId = Annotated[int, Field(ge=1, le=DB_INT_MAX)]
+Seed = Annotated[int, Field(ge=0, le=DB_INT_MAX,
+                            description=f"random seed, 0 to {DB_INT_MAX} (stored)")]
+NAME_PATTERN = r"^[\w-][\w.-]*$"
+"""Dataset and model names (folder names in the artifact folder): letters, digits, '_', '-'
+and '.', not starting with '.' (no '.', '..' or hidden folder)."""
+Name = Annotated[str, Field(min_length=1, max_length=120, pattern=NAME_PATTERN)]
 
 
 class StrictModel(BaseModel):
@@ -49,13 +63,15 @@ class TargetIn(StrictModel):
 
 
 class ErrorPublic(BaseModel):
-    """Every 4xx answer: what went wrong, in words, and the error's class name."""
+    """Every error answer (4xx, 5xx): what went wrong, in words, and the error's class name."""
 
     detail: str
     error: str
     nearest: list[float] | None = Field(
         None, description="nearest reachable point (x_mm, y_mm[, theta_deg]) when known"
     )
+    request_id: str | None = Field(
+        None, description="on a 500: the id the server's log line of the failure carries")
 
 
 class Page(BaseModel, Generic[ItemT]):

@@ -12,6 +12,7 @@ from server.api.schemas.common import (
     JobKind,
     JobState,
     PublicModel,
+    RowId,
     StrictModel,
     TargetIn,
 )
@@ -22,7 +23,7 @@ class JobCreate(StrictModel):
 
     target: TargetIn
     controller: ControllerName
-    model_id: int | None = Field(None, description="default: the controller's active model")
+    model_id: RowId | None = Field(None, description="default: the controller's active model")
     imaging_budget: int = Field(0, ge=0, le=50, description="extra camera images allowed")
     stage_offset_mm: float = Field(0.0, ge=-100.0, le=100.0, description="stage move, mm")
     steps: int | None = Field(None, ge=1, le=400, description="plan length; default setting")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, field_validator
 
-from server.api.schemas.common import ControllerName, PosePublic, StrictModel
+from server.api.schemas.common import ControllerName, PosePublic, Seed, StrictModel
 
 
 class HealthPublic(BaseModel):
@@ -48,5 +48,14 @@ class ExperimentCreate(StrictModel):
     """Run Exp 1 (position control) or Exp 2 (pose control in the atrium) as one job."""
 
     experiment: str = Field(..., pattern=r"^exp[12]$")
-    controllers: list[ControllerName] | None = Field(None, description="default: all")
-    seed: int = Field(0, ge=0)
+    controllers: list[ControllerName] | None = Field(
+        None, min_length=1, json_schema_extra={"uniqueItems": True},
+        description="each once; omitted (or null): all five")
+    seed: Seed = 0
+
+    @field_validator("controllers")
+    @classmethod
+    def _each_once(cls, value: list[str] | None) -> list[str] | None:
+        if value is not None and len(set(value)) != len(value):
+            raise ValueError(f"controllers {value} name one twice; name each once")
+        return value
