@@ -32,7 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -67,6 +67,7 @@ class LoadMix:
     collect_sizes: tuple[int, ...] = (150, 150)
     in_flight_per_poster: int = 2
     warmup_targets: int = 8
+    estop_at_end: bool = False  # after the load: POST /estop, then its reset, on each console
 
 
 FULL = LoadMix()
@@ -86,6 +87,7 @@ class Report:
     trials: dict[str, int] = field(default_factory=dict)
     samples: dict[str, int] = field(default_factory=dict)
     load_samples: dict[str, int] = field(default_factory=dict)  # of the load's trials
+    stream_events: dict[str, str] = field(default_factory=dict)  # per rig: what each saw
     phases_s: dict[str, float] = field(default_factory=dict)  # wall time of each step
     problems: list[str] = field(default_factory=list)
 
@@ -103,6 +105,7 @@ class Report:
             f"latency p50 {self.percentile_ms(50):.0f} ms, p99 {self.percentile_ms(99):.0f} ms,"
             f" max {max(self.latencies_ms, default=float('nan')):.0f} ms",
             f"largest gap between SSE state events {self.max_state_gap_s:.2f} s",
+            *(f"streams on {rig}: {seen}" for rig, seen in self.stream_events.items()),
             per_rig,
             "phases: " + ", ".join(f"{k} {v:.1f} s" for k, v in self.phases_s.items()),
             "checks: " + ("all passed" if not self.problems else "; ".join(self.problems)),
@@ -354,6 +357,19 @@ class Load:
             self.report.errors.append(f"stream on {rig}: {type(e).__name__}: {e}")
 
 
+async def estop_and_reset(http: httpx.AsyncClient) -> None:
+    """Latch and unlatch once (no job is running): every stream must see both events."""
+    r = await http.post(f"{API}/estop")
+    if r.status_code != 200:
+        raise RuntimeError(f"POST /estop: {r.status_code} {r.text}")
+    deadline = time.monotonic() + JOB_TIMEOUT_S
+    while (r := await http.post(f"{API}/estop/reset")).status_code == 409 \
+            and time.monotonic() < deadline:  # a job still stopping
+        await asyncio.sleep(POLL_S)
+    if r.status_code != 200:
+        raise RuntimeError(f"POST /estop/reset: {r.status_code} {r.text}")
+
+
 def spread(total: int, consoles: int) -> list[int]:
     """`total` clients over `consoles`, as evenly as possible (the first ones get more)."""
     return [total // consoles + (i < total % consoles) for i in range(consoles)]
@@ -415,6 +431,8 @@ async def drive(consoles: list[ConsoleProcess], mix: LoadMix, database_url: str,
                 elif job["state"] != "succeeded":
                     load.report.problems.append(f"job {job_id} on {rig} {job['state']}: "
                                                 f"{job['error']}")
+        if mix.estop_at_end:
+            await asyncio.gather(*(estop_and_reset(clients[c.rig]) for c in consoles))
         await asyncio.sleep(1.0)  # the streams' last events
         done.set()
         await asyncio.sleep(1.0)  # a state event ends each stream's read
@@ -495,8 +513,9 @@ def _trial_problems(trial: Any, samples: list[Any], target: dict[str, float] | N
     return problems
 
 
-def check_streams(load: Load) -> None:
-    """Each console's streams saw the same events of its jobs, one per stored sample."""
+def check_streams(load: Load, estops: int = 0) -> None:
+    """Each console's streams saw the same events of its jobs, one per stored sample, and
+    its `estops` e-stop events (latched and reset count one each)."""
     report = load.report
     for rig, streams in load.streams.items():
         mine = set(load.accepted.get(rig, []))
@@ -504,15 +523,23 @@ def check_streams(load: Load) -> None:
         seen = []
         for events in streams:
             keyed = [(e["event"], e.get("job_id"), e.get("trial_id"), e.get("seq"),
-                      e.get("state") or e.get("status"), e.get("progress"))
-                     for e in events if e.get("job_id") in mine]
+                      e.get("state") or e.get("status") or e.get("latched"), e.get("progress"))
+                     for e in events if e.get("job_id") in mine or e["event"] == "estop"]
             seen.append(keyed)
             if any(e.get("job_id") in others for e in events):
                 report.problems.append(f"a stream on {rig} saw another rig's jobs")
         if any(s != seen[0] for s in seen[1:]):
             report.problems.append(f"the streams on {rig} saw different events "
                                    f"({[len(s) for s in seen]})")
-        samples = sum(1 for key in seen[0] if key[0] == "sample") if seen else 0
+        kinds = Counter(key[0] for key in seen[0]) if seen else Counter()
+        report.stream_events[rig] = (
+            f"{len(seen)} streams, each {sum(kinds.values())} events of this rig's load ("
+            + ", ".join(f"{kinds[k]} {k}" for k in STREAM_EVENTS) + ")"
+            + (", all the same" if all(s == seen[0] for s in seen) else ", NOT the same"))
+        if kinds["estop"] != estops:
+            report.problems.append(f"streams on {rig}: {kinds['estop']} estop events, "
+                                   f"expected {estops}")
+        samples = kinds["sample"]
         if samples != report.load_samples.get(rig, 0):
             report.problems.append(f"streams on {rig}: {samples} sample events for "
                                    f"{report.load_samples.get(rig, 0)} stored samples")
@@ -549,7 +576,7 @@ def run(mix: LoadMix, database_url: str | None = None, rigs: tuple[str, ...] = R
         stop_consoles(consoles)
         load.report.phases_s["stop"] = time.perf_counter() - stopping
         check_store(load, database_url)
-        check_streams(load)
+        check_streams(load, estops=2 if mix.estop_at_end else 0)
         for console in consoles:
             if console.process.returncode != 0:
                 load.report.problems.append(f"console {console.rig} exited with "
