@@ -17,6 +17,7 @@ order of the threads' log lines; none of it changes a check's verdict.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 from collections import Counter
 from collections.abc import Iterator
@@ -140,11 +141,10 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveConsol
 
 
 def _strategy(operation: Any) -> st.SearchStrategy:
+    """Valid and invalid cases of `operation`."""
     modes = [operation.as_strategy(GenerationMode.POSITIVE)]
-    try:
+    with contextlib.suppress(Exception):  # nothing of this operation can be made invalid
         modes.append(operation.as_strategy(GenerationMode.NEGATIVE))
-    except Exception:  # nothing of this operation can be made invalid
-        pass
     return st.one_of(modes)
 
 
@@ -162,7 +162,8 @@ def fuzz_operation(operation: Any, live: LiveConsole, baseline: Baseline,
         try:
             response = case.call(base_url=live.base_url, session=session, timeout=30)
             case.validate_response(response, checks=CHECKS)
-        except Exception as e:  # every failure is reported, none stops the run
+        except (Exception, BaseExceptionGroup) as e:  # schemathesis' FailureGroup is
+            # a BaseExceptionGroup; every failure is reported, none stops the run
             failures.append(f"{label}: {type(e).__name__}: {e}"[:1500])
         finally:
             restore(live, baseline)
