@@ -273,6 +273,7 @@ class Load:
     latest_trial: dict[str, int] = field(default_factory=dict)
     streams: dict[str, list[list[dict[str, Any]]]] = field(
         default_factory=lambda: defaultdict(list))
+    latched: set[str] = field(default_factory=set)
 
     async def timed(self, http: httpx.AsyncClient, method: str, url: str,
                     **kwargs: Any) -> httpx.Response | None:
@@ -303,6 +304,17 @@ class Load:
             r = await self.timed(http, "GET", url)
             if url == mine and r is not None and r.status_code == 200 and r.json()["items"]:
                 self.latest_trial[rig] = r.json()["items"][0]["id"]
+            if url.endswith("/health") and r is not None and r.status_code == 200:
+                self._note_latch(rig, r.json())
+
+    def _note_latch(self, rig: str, health: dict[str, Any]) -> None:
+        """A latch nobody asked for (the firmware's watchdog, say) stops the posters' jobs
+        (each is refused with 409 until a reset): the report says when and why."""
+        if health["estop_latched"] and rig not in self.latched:
+            self.latched.add(rig)
+            self.report.problems.append(
+                f"{rig} latched during the load ({health['latch_reason']}, at "
+                f"{health['latched_at']})")
 
     async def poster(self, http: httpx.AsyncClient, rig: str,
                      targets: list[dict[str, float]], in_flight: int) -> None:

@@ -12,6 +12,12 @@ import contextlib
 from pathlib import Path
 from typing import Any
 
+KEEP_ALIVE_S = 65
+"""How long an idle keep-alive connection stays open. uvicorn's default, 5 s, equals the
+idle expiry of httpx's client pool, so a client reusing a connection at the moment the
+server closes it got a read error (a connection reset, seen under the load benchmark):
+clients drop idle connections before the server does when the server waits longest."""
+
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env-file", type=Path, default=None,
@@ -79,6 +85,6 @@ def run(args: argparse.Namespace) -> int:
     # uvicorn re-raises Ctrl-C once it has shut down gracefully: that is the normal exit.
     with contextlib.suppress(KeyboardInterrupt):
         uvicorn.run(app, host=settings.host, port=settings.port, log_level="info",
-                    timeout_graceful_shutdown=5)
+                    timeout_graceful_shutdown=5, timeout_keep_alive=KEEP_ALIVE_S)
     print("catheter console stopped", flush=True)
     return 0

@@ -352,6 +352,8 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp
 
     def failing_exp2(session, controllers, out_dir, seed, on_attempt, on_sample):
         (method, controller), = controllers.items()
+        out_dir.mkdir(parents=True)
+        (out_dir / "attempts.csv").write_text("half a report\n")
         target = FakeTarget(**inside(console), theta_deg=10.0)
         start = AttemptStart("exp2", method, 1, 1, target, 0, 3)
 
@@ -400,6 +402,8 @@ def test_an_experiment_runs_as_one_job_of_labelled_trials_stored_as_they_run(tmp
         r = console.post(f"{API}/experiments", json={"experiment": "exp2",
                                                      "controllers": ["ssm"]})
         assert console.wait_job(r.json()["id"])["state"] == "cancelled"
+        experiments_dir = console.state.registry.data_dir / "experiments"
+        assert not (experiments_dir / f"exp2-job{r.json()['id']}").exists()  # no half report
         (stopped,) = console.client.get(f"{API}/trials",
                                         params={"experiment": "exp2"}).json()["items"]
         assert stopped["status"] == "cancelled" and "e-stop" in stopped["error"]
