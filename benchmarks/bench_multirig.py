@@ -593,6 +593,8 @@ def run(mix: LoadMix, database_url: str | None = None, rigs: tuple[str, ...] = R
             if console.process.returncode != 0:
                 load.report.problems.append(f"console {console.rig} exited with "
                                             f"{console.process.returncode}")
+            if load.report.errors or load.report.problems:  # what the console said of it
+                print(f"--- {console.rig} log:\n{console.log_tail()}", file=sys.stderr)
         return load.report
 
 

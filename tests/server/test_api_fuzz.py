@@ -32,6 +32,8 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from live_console import LiveConsole, live_console
 
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("hardware.plant")
 pytest.importorskip("controllers.training")
 schemathesis = pytest.importorskip("schemathesis")
