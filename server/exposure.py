@@ -161,7 +161,8 @@ class ExposureMiddleware:
 
 async def _refuse(send: Callable[[dict[str, Any]], Awaitable[None]], status: int, error: str,
                   detail: str) -> None:
-    body = json.dumps({"detail": detail, "error": error, "nearest": None}).encode()
+    body = json.dumps({"detail": detail, "error": error, "nearest": None,
+                       "request_id": None}).encode()  # ErrorPublic
     await send({"type": "http.response.start", "status": status,
                 "headers": [(b"content-type", b"application/json"),
                             (b"content-length", str(len(body)).encode())]})
