@@ -143,11 +143,17 @@ def test_a_csv_with_a_byte_order_mark_imports_and_records_the_uploaded_name(cons
         assert json.loads((folder / MANIFEST_NAME).read_text())["imported_from"] == origin
 
 
-@pytest.mark.parametrize("name", [".", "..", ".hidden", "a/b", "a\\b"])
-def test_import_names_that_are_not_plain_folder_names_are_refused(console_app, name):
-    r = console_app.post(f"{API}/datasets/import", params={"name": name},
+@pytest.mark.parametrize("params, field", [
+    ({"name": "."}, "name"), ({"name": ".."}, "name"), ({"name": ".hidden"}, "name"),
+    ({"name": "a/b"}, "name"), ({"name": "a\\b"}, "name"),
+    ({"name": "x", "input_columns": "p1\x00"}, "input_columns"),  # a NUL: no argument
+    ({"name": "x", "state_columns": "x_mm\n"}, "state_columns"),
+    ({"name": "x", "filename": "a\x00.csv"}, "filename"),
+])
+def test_import_names_and_arguments_that_could_escape_are_refused(console_app, params, field):
+    r = console_app.post(f"{API}/datasets/import", params=params,
                          content=CSV_HEADER + CSV_ROWS)
-    assert "name" in assert_error_body(r, 422, "ValidationError")["detail"]
+    assert field in assert_error_body(r, 422, "ValidationError")["detail"]
     data_dir = console_app.state.registry.data_dir
     assert not list(data_dir.rglob(MANIFEST_NAME))
 

@@ -29,6 +29,7 @@ from server.errors import ConflictError
 router = APIRouter(prefix="/datasets", tags=["datasets"])
 
 MAX_CSV_BYTES = 64 * 1024 * 1024
+PRINTABLE = r"^[^\x00-\x1f\x7f]*$"  # no control characters (a NUL cannot be an argument)
 CSV_BODY = {"requestBody": {
     "required": True, "description": "the CSV: a header row, then numbers; a 'trial' column",
     "content": {"text/csv": {"schema": {"type": "string"}}}}}
@@ -63,10 +64,12 @@ async def import_dataset(
     console: ConsoleDep,
     operator: OperatorDep,
     name: Annotated[str, Query(min_length=1, max_length=120, pattern=NAME_PATTERN)],
-    input_columns: Annotated[str, Query(description="comma-separated")] = "p1_cmd_kpa,p2_cmd_kpa",
-    state_columns: Annotated[str, Query(description="comma-separated")] = "x_mm,y_mm,theta_deg",
+    input_columns: Annotated[str, Query(max_length=2000, pattern=PRINTABLE,
+                                        description="comma-separated")] = "p1_cmd_kpa,p2_cmd_kpa",
+    state_columns: Annotated[str, Query(max_length=2000, pattern=PRINTABLE,
+                                        description="comma-separated")] = "x_mm,y_mm,theta_deg",
     filename: Annotated[str | None, Query(
-        min_length=1, max_length=255,
+        min_length=1, max_length=255, pattern=PRINTABLE,
         description="the uploaded file's name, recorded as imported_from and named in "
                     "errors; default <name>.csv")] = None,
 ) -> DatasetPublic:
