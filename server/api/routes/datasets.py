@@ -11,7 +11,6 @@ reads and writes run in the thread pool.
 from __future__ import annotations
 
 import shutil
-import uuid
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, status
@@ -23,20 +22,20 @@ from server.api.responses import errors
 from server.api.routes.jobs import job_public
 from server.api.schemas import DatasetCollect, DatasetPublic, JobPublic
 from server.api.schemas.common import NAME_PATTERN
-from server.dataset_import import import_csv_stream
-from server.errors import ConflictError
+from server.dataset_import import (
+    MAX_CSV_BYTES,
+    check_new_name,
+    import_csv_stream,
+    parse_columns,
+    staged_folder,
+)
 
 router = APIRouter(prefix="/datasets", tags=["datasets"])
 
-MAX_CSV_BYTES = 64 * 1024 * 1024
 PRINTABLE = r"^[^\x00-\x1f\x7f]*$"  # no control characters (a NUL cannot be an argument)
 CSV_BODY = {"requestBody": {
     "required": True, "description": "the CSV: a header row, then numbers; a 'trial' column",
     "content": {"text/csv": {"schema": {"type": "string"}}}}}
-
-
-def _columns(text: str) -> list[str]:
-    return [c.strip() for c in text.split(",") if c.strip()]
 
 
 @router.get("", response_model=list[DatasetPublic])
@@ -63,7 +62,9 @@ async def import_dataset(
     request: Request,
     console: ConsoleDep,
     operator: OperatorDep,
-    name: Annotated[str, Query(min_length=1, max_length=120, pattern=NAME_PATTERN)],
+    name: Annotated[str, Query(
+        min_length=1, max_length=120, pattern=NAME_PATTERN,
+        description="1 to 120 letters, digits, '_', '.' or '-', not starting with '.'")],
     input_columns: Annotated[str, Query(max_length=2000, pattern=PRINTABLE,
                                         description="comma-separated")] = "p1_cmd_kpa,p2_cmd_kpa",
     state_columns: Annotated[str, Query(max_length=2000, pattern=PRINTABLE,
@@ -74,15 +75,15 @@ async def import_dataset(
                     "errors; default <name>.csv")] = None,
 ) -> DatasetPublic:
     """Import a CSV body (header row + numbers, with a 'trial' column; UTF-8, at most
-    64 MB)."""
+    64 MB); `catheter import` is the command-line twin (the same checks and parse,
+    server/dataset_import.py)."""
     registry = console.registry
-    if await run_in_threadpool(registry.dataset_name_taken, name):
-        raise ConflictError(f"a dataset named {name!r} exists already")
-    staged = registry.datasets_dir / f".import-{uuid.uuid4().hex}"
+    await run_in_threadpool(check_new_name, registry, name)
+    staged = staged_folder(registry)
     try:
         await import_csv_stream(
-            request.stream(), staged, name=name, input_columns=_columns(input_columns),
-            state_columns=_columns(state_columns), source=f"api import by {operator}",
+            request.stream(), staged, name=name, input_columns=parse_columns(input_columns),
+            state_columns=parse_columns(state_columns), source=f"api import by {operator}",
             origin=filename or f"{name}.csv", max_bytes=MAX_CSV_BYTES)
         row = await run_in_threadpool(registry.add_imported_dataset, staged, name, operator)
     finally:
