@@ -96,11 +96,17 @@ def prepare(live: LiveConsole, backup: Path) -> Baseline:
                                          "activate": True})
     registry = live.state.registry
     xy = Dataset.load(registry.artifact_path(registry.get_dataset(dataset_id))).states[:, :2]
-    x_mm, y_mm = xy[np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1))]
-    r = live.http.post(f"{API}/jobs", json={"target": {"x_mm": float(x_mm),
-                                                       "y_mm": float(y_mm)},
-                                            "controller": "ssm"})
-    live.wait_job(r.json()["id"])  # stored with its samples, however it ended
+    answers = []
+    for x_mm, y_mm in xy[np.argsort(np.linalg.norm(xy - xy.mean(axis=0), axis=1))[:10]]:
+        r = live.http.post(f"{API}/jobs", json={"target": {"x_mm": float(x_mm),
+                                                           "y_mm": float(y_mm)},
+                                                "controller": "ssm"})
+        answers.append(r.text)
+        if r.status_code == 202:  # else refused at submit: the next nearest to the centre
+            live.wait_job(r.json()["id"])  # stored with its samples, however it ended
+            break
+    else:
+        raise AssertionError(f"no trial was accepted: {answers}")
     assert live.http.post(f"{API}/estop").status_code == 200
     baseline = Baseline(backup=backup)
     for row in registry.list_models():
