@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 from hardware.dataset import Dataset
 from hardware.errors import DatasetError
+from server.api.schemas.common import NAME_PATTERN
 from server.errors import ConflictError
 
 if TYPE_CHECKING:  # the child imports only what the parse needs
@@ -42,7 +43,6 @@ if TYPE_CHECKING:  # the child imports only what the parse needs
 CHILD = (sys.executable, "-m", "server.dataset_import")
 SPOOL_CHUNK_BYTES = 1 << 20
 MAX_CSV_BYTES = 64 * 1024 * 1024
-NAME_PATTERN = r"^[\w.-]+$"
 IMPORT_NICENESS = 10
 
 
@@ -56,7 +56,7 @@ def check_new_name(registry: ModelRegistry, name: str) -> str:
     """`name` as a new dataset's name: its characters, and not taken (ConflictError)."""
     if not 1 <= len(name) <= 120 or re.fullmatch(NAME_PATTERN, name) is None:
         raise DatasetError(f"dataset name {name!r} must be 1 to 120 letters, digits, '_', "
-                           "'.' or '-'")
+                           "'.' or '-', not starting with '.'")
     if registry.dataset_name_taken(name):
         raise ConflictError(f"a dataset named {name!r} exists already")
     return name
@@ -74,10 +74,13 @@ def check_not_empty(n_bytes: int) -> None:
 
 
 def write_dataset_folder(csv_path: Path, out: Path, input_columns: Sequence[str],
-                         state_columns: Sequence[str], source: str) -> None:
+                         state_columns: Sequence[str], source: str,
+                         origin: str | None = None) -> None:
     """The one parse: the CSV at `csv_path` -> the dataset folder `out` (DatasetError
-    naming the problem)."""
-    Dataset.import_csv(csv_path, input_columns, state_columns, source=source).save(out)
+    naming the problem, and `origin`, the file's name where it was recorded: default the
+    path)."""
+    Dataset.import_csv(csv_path, input_columns, state_columns, source=source,
+                       origin=origin).save(out)
 
 
 def staged_folder(registry: ModelRegistry) -> Path:
@@ -106,8 +109,9 @@ def import_csv_file(registry: ModelRegistry, csv_path: Path, name: str,
 # --------------------------------------------------------------------------- the API
 async def import_csv_stream(chunks: AsyncIterator[bytes], out: Path, *, name: str,
                             input_columns: Sequence[str], state_columns: Sequence[str],
-                            source: str, max_bytes: int = MAX_CSV_BYTES) -> None:
-    """Feed `chunks` (the CSV) to a child that writes the dataset folder `out`.
+                            source: str, origin: str, max_bytes: int = MAX_CSV_BYTES) -> None:
+    """Feed `chunks` (the CSV) to a child that writes the dataset folder `out`; `origin`
+    (the uploaded file's name) is what the errors and the manifest's imported_from name.
 
     Raises DatasetError naming the problem: an empty or too large body, a malformed CSV.
     Nothing here blocks the event loop; on any failure the child is killed and `out` is
@@ -115,7 +119,7 @@ async def import_csv_stream(chunks: AsyncIterator[bytes], out: Path, *, name: st
     """
     process = await asyncio.create_subprocess_exec(
         *CHILD, "--out", str(out), "--name", name, "--inputs", ",".join(input_columns),
-        "--states", ",".join(state_columns), "--source", source,
+        "--states", ",".join(state_columns), "--source", source, "--origin", origin,
         stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
         stderr=asyncio.subprocess.PIPE)
     try:
@@ -166,17 +170,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--inputs", required=True)
     parser.add_argument("--states", required=True)
     parser.add_argument("--source", required=True)
+    parser.add_argument("--origin", required=True)
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{args.name}.csv"
+        path = Path(tmp) / "upload.csv"
         with path.open("wb") as spool:
             shutil.copyfileobj(sys.stdin.buffer, spool, SPOOL_CHUNK_BYTES)
         try:
             write_dataset_folder(path, args.out, parse_columns(args.inputs),
-                                 parse_columns(args.states), args.source)
+                                 parse_columns(args.states), args.source, args.origin)
         except DatasetError as e:
-            detail = str(e).replace(f"{tmp}/", "")  # the spool's folder means nothing
-            print(json.dumps({"error": "DatasetError", "detail": detail}))
+            print(json.dumps({"error": "DatasetError", "detail": str(e)}))
             return 1
     print(json.dumps({"ok": True}))
     return 0
