@@ -80,22 +80,6 @@ def active_model(session: Session, kind: str) -> ModelRow | None:
     )
 
 
-def workspace_dataset_id(session: Session) -> int | None:
-    """The dataset whose workspace this rig's scene draws: the oldest active model's, else
-    the rig's newest dataset. Ids only, since the scene asks several times a second."""
-    rig = rig_of(session)
-    active = session.scalar(
-        select(ModelRow.dataset_id)
-        .where(ModelRow.is_active.is_(True), ModelRow.dataset_id.is_not(None),
-               ModelRow.rig_id == rig)
-        .order_by(ModelRow.id).limit(1)
-    )
-    if active is not None:
-        return active
-    return session.scalar(select(DatasetRow.id).where(DatasetRow.rig_id == rig)
-                          .order_by(DatasetRow.id.desc()).limit(1))
-
-
 def activate_model(session: Session, model_id: int) -> ModelRow:
     """Make `model_id` the active model of its kind for this rig (one per kind and rig); a
     model another rig made is that rig's to activate (ConflictError naming it)."""

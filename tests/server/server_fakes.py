@@ -21,14 +21,16 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from controllers.control import Workspace
 from hardware.errors import (
     ConsoleError,
     DeviceConnectionError,
@@ -47,7 +49,7 @@ from server.settings import Settings
 BOTH_STORES = pytest.mark.parametrize(
     "database_url", ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)],
     indirect=True)
-WAIT_S = 15.0
+WAIT_S = 60.0  # the deadline for a job to end: generous for a loaded CI machine
 TOKEN = "s3cret-token-for-tests"
 LOCAL_URL = "http://127.0.0.1"  # the Host the console answers to (TestClient's is foreign)
 
@@ -64,6 +66,7 @@ class FakeSession:
     is_simulated = True
     has_camera = True
     n_inputs = 2
+    config = SimpleNamespace(control_period_s=0.5)
 
     def __init__(self) -> None:
         self.limits = SafetyLimits()
@@ -174,7 +177,8 @@ class FakeSession:
         return False
 
     def home_stage(self) -> None:
-        self.move_stage_mm(0.0)
+        self._command("home", None)
+        self.stage = 0.0
 
     def send_vent(self) -> Callable[[], None]:
         """Immediate by contract: it does not take the session's lock; the firmware latches
@@ -277,10 +281,28 @@ class FakeResult:
 
 @dataclass
 class FakeController:
+    """The toy plant's inverse; its workspace is the toy plant's real one (a static map)."""
+
     method: str
     model: FakeModel
     limits: SafetyLimits
     control_period_s: float = 0.5
+    prepared_from: list[np.ndarray] = field(default_factory=list)
+
+    def prepare(self, rest_state: np.ndarray) -> None:
+        self.prepared_from.append(np.asarray(rest_state))
+
+    def workspace(self, rest_state: np.ndarray) -> Workspace:
+        if not hasattr(self, "_workspace"):
+            n = len(self.model.state_columns_)
+
+            def settled(p_kpa: np.ndarray) -> np.ndarray:
+                return np.array([toy_pose(p, 0.0).as_array(n) for p in p_kpa])
+
+            low, high = self.limits.min_pressure_kpa, self.limits.max_pressure_kpa
+            self._workspace = Workspace.from_steady_state_map(settled, np.full(2, low),
+                                                              np.full(2, high))
+        return self._workspace
 
     def pressures_for(self, target: FakeTarget) -> np.ndarray:
         """Invert the toy plant for y (x follows), clipped to the limits."""
@@ -415,8 +437,11 @@ class Console:
         return job["result"]["dataset_id"]
 
     def trial_body(self) -> dict:
-        """A trial request at the centroid of the workspace hull (reachable)."""
-        x, y = self.state.registry.default_workspace().polygon_mm[:-1].mean(axis=0)
+        """A trial request inside the model's workspace outline, off its centre line (the
+        pressures are not zero): halfway from the centroid to the outline's highest y."""
+        outline = self.state.workspace_outline(None)[:-1]
+        centre = outline.mean(axis=0)
+        x, y = (centre + outline[np.argmax(outline[:, 1])]) / 2.0
         return {"target": {"x_mm": float(x), "y_mm": float(y)}, "controller": "ssm"}
 
     def submit(self) -> int:
@@ -440,15 +465,38 @@ class Console:
         return job["result"]["model_id"]
 
 
+def real_controllers_toolkit(fakes: FakeToolkit) -> Toolkit:
+    """The fake rig with the real models, controllers and planner (no torch kinds)."""
+    from controllers.control import Target, build_controller, run_open_loop_trial
+    from controllers.models.artifact import load_model, save_model
+    from controllers.training import train_model
+
+    return replace(fakes.toolkit(), train_model=train_model, save_model=save_model,
+                   load_model=load_model, build_controller=build_controller,
+                   make_target=Target, run_trial=run_open_loop_trial)
+
+
+@contextmanager
+def real_controllers_console(tmp_path: Path, kinds: tuple[str, ...],
+                             sizes: tuple[int, ...] = (60, 60, 60)) -> Iterator[Console]:
+    """A console on the fake rig with the real models and planner: one collected dataset
+    and a trained model of each of `kinds` (``console.models[kind]`` is its id)."""
+    fakes = FakeToolkit()
+    with running_console(tmp_path, fakes, toolkit=real_controllers_toolkit(fakes)) as app:
+        dataset_id = app.collect(sizes=sizes)
+        app.models = {kind: app.train(dataset_id, kind=kind) for kind in kinds}
+        yield app
+
+
 @contextmanager
 def running_console(tmp_path: Path, fakes: FakeToolkit | None = None,
-                    experiments: dict[str, ExperimentSpec] | None = None, **overrides: Any
-                    ) -> Iterator[Console]:
+                    experiments: dict[str, ExperimentSpec] | None = None,
+                    toolkit: Toolkit | None = None, **overrides: Any) -> Iterator[Console]:
     session = FakeSession()
     fakes = fakes or FakeToolkit()
     settings = make_settings(tmp_path, **overrides)
     app = create_app(settings, open_rig=lambda _config: session,
-                     toolkit=fakes.toolkit(experiments))
+                     toolkit=toolkit or fakes.toolkit(experiments))
     headers = {"Authorization": f"Bearer {TOKEN}"} if settings.api_token else {}
     with TestClient(app, base_url=LOCAL_URL) as client:
         yield Console(client, session, fakes, headers)
