@@ -22,6 +22,8 @@ from server.app import create_app  # noqa: E402
 from server.settings import Settings  # noqa: E402
 
 API = "/api/v1"
+PAPER_TRIALS = (500, 500, 500, 500, 586)
+"""The paper's collection (section IV-B), what the console's bootstrap collects."""
 WAIT_S = 300.0
 
 
@@ -35,9 +37,10 @@ def wait(client: TestClient, job_id: int) -> dict:
     raise AssertionError(f"job {job_id} did not finish: {job}")
 
 
-def collect_and_train(client: TestClient, kind: str, **options: object) -> int:
-    """Collect 3 x 150 samples on the bench and train a `kind` model on them; its id."""
-    r = client.post(f"{API}/datasets/collect", json={"trial_sizes": [150, 150, 150]})
+def collect_and_train(client: TestClient, kind: str,
+                      trial_sizes: tuple[int, ...] = (150, 150, 150), **options: object) -> int:
+    """Collect `trial_sizes` samples on the bench and train a `kind` model on them; its id."""
+    r = client.post(f"{API}/datasets/collect", json={"trial_sizes": list(trial_sizes)})
     dataset_id = wait(client, r.json()["id"])["result"]["dataset_id"]
     r = client.post(f"{API}/models/train", json={"dataset_id": dataset_id, "kind": kind,
                                                  **options})
@@ -108,6 +111,7 @@ def test_exp1_runs_as_a_job_and_its_table_matches_the_report(tmp_path):
         assert f"| ssm | 6 | {row['avg_mm']:.2f} | {row['std_mm']:.2f} |" in report
 
 
+@pytest.mark.slow
 def test_phantom_target_t3_with_the_auto_offset_lands_within_3_mm(tmp_path):
     """Issue 12, with its own request (NNKM, "auto"): T3 lies beyond the bending workspace.
     The auto offset (Exp 2's intermediate-pose rule) makes it reachable for the API's check;
@@ -121,7 +125,10 @@ def test_phantom_target_t3_with_the_auto_offset_lands_within_3_mm(tmp_path):
 
     settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="off")
     with TestClient(create_app(settings), base_url=LOCAL_URL) as client:
-        collect_and_train(client, "nink", activate=True)
+        # the paper's protocol, on which the console's default model measured best: with
+        # its 2 delay coordinates (13 inputs to the lift) 3 x 150 samples are too few
+        # (docs/results.md: 8.4 mm off T3 here, 2.8 mm without delays)
+        collect_and_train(client, "nink", PAPER_TRIALS, activate=True)
         t3 = next(t for t in load_phantom().targets if t.id == 3)
         console = client.app.state.console
         fixed = console.check_target(target_x_mm=t3.x_mm, target_y_mm=t3.y_mm,
