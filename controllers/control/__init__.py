@@ -10,6 +10,13 @@ from controllers.control.controller import (
 from controllers.control.dls import DLSController, dls_step
 from controllers.control.mpc_controller import MPCController
 from controllers.control.planner import (
+    DEFAULT_APPROACH,
+    DEFAULT_GUARD,
+    NO_APPROACH,
+    NO_GUARD,
+    PLAN_MISS_GUARD,
+    Approach,
+    ImageGuard,
     TrialCancelledError,
     TrialResult,
     TrialSample,
@@ -22,12 +29,19 @@ from controllers.control.target import Target
 from controllers.control.workspace import Location, Workspace
 
 __all__ = [
+    "DEFAULT_APPROACH",
+    "DEFAULT_GUARD",
     "METHODS",
     "METHOD_KINDS",
     "Controller",
     "DLSController",
+    "Approach",
     "Location",
     "MPCController",
+    "ImageGuard",
+    "NO_APPROACH",
+    "NO_GUARD",
+    "PLAN_MISS_GUARD",
     "Plan",
     "StableDetector",
     "Target",

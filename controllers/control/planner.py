@@ -14,8 +14,11 @@ A trial (units: mm, deg, kPa, s on the session's clock):
    with an output disturbance; beyond the paper). A re-plan that merely restarted from y
    would keep a model's gain error: a lifted linear model settles where the pressure alone
    says, and restarting it from a lagging measurement makes it overdrive, not converge;
-4. optionally the linear stage then moves by ``stage_offset_mm`` (Exp 2's dx = x_w - x_d);
-5. the tip is watched until a :class:`StableDetector` declares it stable; those images only
+4. optionally (``approach``) the last planned pressure is approached once more by a
+   decaying dither around it, which leaves the catheter on its central hysteresis curve
+   whatever path the plan took (beyond the paper; docs/control.md);
+5. optionally the linear stage then moves by ``stage_offset_mm`` (Exp 2's dx = x_w - x_d);
+6. the tip is watched until a :class:`StableDetector` declares it stable; those images only
    judge stillness and never feed the controller. The last one is the final pose.
 
 The trial assumes the stage sits where the model's training data were recorded, so the
@@ -34,7 +37,9 @@ import numpy as np
 from controllers.control.controller import Controller, Plan
 from controllers.control.stable import StableDetector
 from controllers.control.target import Target
+from hardware.collect import decaying_dither
 from hardware.errors import ConfigError, ConsoleError, UnreachableTargetError
+from hardware.limits import SafetyLimits
 from hardware.pose import Pose
 
 if TYPE_CHECKING:
@@ -54,11 +59,110 @@ class _Cancel(Protocol):
 
 
 @dataclass(frozen=True)
+class Approach:
+    """How the final planned pressure is reached after the plan: a decaying dither.
+
+    ``dither_kpa`` 0 applies nothing (the paper's open loop); otherwise ``swings`` more
+    control periods alternate around the final pressure with amplitudes falling linearly
+    from ``dither_kpa`` to 0, each step kept inside the rate window and the safety box.
+    """
+
+    dither_kpa: float = 0.0
+    swings: int = 6
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.dither_kpa) or self.dither_kpa < 0 or self.swings < 1:
+            raise ConfigError(f"an approach needs dither_kpa >= 0 and swings >= 1, got "
+                              f"{self.dither_kpa} and {self.swings}")
+
+    @property
+    def active(self) -> bool:
+        return self.dither_kpa > 0
+
+    def pressures(self, final_kpa: np.ndarray, limits: SafetyLimits,
+                  period_s: float) -> np.ndarray:
+        """(swings, m) commands ending at `final_kpa`; empty when inactive."""
+        if not self.active:
+            return np.empty((0, np.size(final_kpa)))
+        rows = decaying_dither(final_kpa, self.dither_kpa, self.swings,
+                               limits.min_pressure_kpa, limits.max_pressure_kpa)
+        step = limits.max_pressure_rate_kpa_s * period_s
+        previous = np.asarray(final_kpa, dtype=float)
+        for i, row in enumerate(rows):
+            rows[i] = previous = np.clip(row, previous - step, previous + step)
+        rows[-1] = final_kpa
+        return rows
+
+
+@dataclass(frozen=True)
+class ImageGuard:
+    """When to stop trusting the images' corrections (beyond the paper).
+
+    The correction assumes (1) that the model's error is a slowly varying offset, so each
+    image's estimate d_i = y_i - x_sim_i is about the last one, and (2) that the controller
+    can put its model at the corrected aim. Both can be checked online, with what the
+    controller knows at image i:
+
+    * ``max_plan_miss_mm``: the re-plan's own predicted final position misses its
+      (corrected) aim by more than this: the controller cannot place its model where the
+      correction needs it, so moving the aim moves the plant unpredictably;
+    * ``growth``: at image i >= 2, ``|d_i| > growth |d_{i-1}| + floor_mm`` (positions, mm):
+      the estimates grow instead of settling.
+
+    When either fires, the re-plan is dropped, no more images are taken, and the rest of the
+    attempt follows the first, open-loop plan again (each step kept inside the rate window
+    around the previous command), so it ends at the open-loop plan's final pressure.
+    None switches a criterion off.
+    """
+
+    max_plan_miss_mm: float | None = None
+    growth: float | None = None
+    floor_mm: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("max_plan_miss_mm", "growth"):
+            value = getattr(self, name)
+            if value is not None and (not np.isfinite(value) or value <= 0):
+                raise ConfigError(f"the image guard's {name} must be positive, got {value}")
+        if not np.isfinite(self.floor_mm) or self.floor_mm < 0:
+            raise ConfigError(f"the image guard's floor must be >= 0 mm, got {self.floor_mm}")
+
+    @property
+    def active(self) -> bool:
+        return self.max_plan_miss_mm is not None or self.growth is not None
+
+    def estimates_grew(self, estimates: list[np.ndarray]) -> bool:
+        """Whether the newest estimate grew beyond the one before (two images at least)."""
+        if self.growth is None or len(estimates) < 2:
+            return False
+        new, old = (float(np.linalg.norm(d[:2])) for d in estimates[-1:-3:-1])
+        return new > self.growth * old + self.floor_mm
+
+    def plan_misses(self, replan: Plan, aim: Target) -> bool:
+        """Whether the re-plan's predicted end misses its aim by more than allowed."""
+        if self.max_plan_miss_mm is None:
+            return False
+        end = replan.predicted_states[-1][:2]
+        return float(np.linalg.norm(end - aim.position_mm)) > self.max_plan_miss_mm
+
+
+NO_GUARD = ImageGuard()
+PLAN_MISS_GUARD = ImageGuard(max_plan_miss_mm=2.0)
+"""The guard on the re-plan's miss of its aim (docs/control.md: the criterion and its bound)."""
+DEFAULT_GUARD = PLAN_MISS_GUARD
+"""The image guard every trial uses unless told otherwise (docs/control.md says why)."""
+
+NO_APPROACH = Approach()
+DEFAULT_APPROACH = NO_APPROACH
+"""The approach every trial uses unless told otherwise (docs/control.md says why)."""
+
+
+@dataclass(frozen=True)
 class TrialSample:
     """One control period (or settle check) of a trial, as the live view and records see it."""
 
     time_s: float
-    phase: str                              # "initial", "move", "image", "stage", "settle"
+    phase: str            # "initial", "move", "image", "approach", "stage", "settle"
     p_cmd_kpa: tuple[float, ...] | None
     p_meas_kpa: tuple[float, ...]
     stage_mm: float
@@ -79,6 +183,8 @@ class TrialResult:
     plan: Plan
     images_used: int = 0
     replans: list[Plan] = field(default_factory=list)
+    disturbances: list[np.ndarray] = field(default_factory=list)
+    guard_fired_at: int | None = None        # the step whose image made the guard fire
 
     @property
     def stable(self) -> bool:
@@ -105,6 +211,8 @@ def run_open_loop_trial(
     cancel: _Cancel | None = None,
     detector: StableDetector | None = None,
     max_settle_s: float = DEFAULT_MAX_SETTLE_S,
+    approach: Approach = DEFAULT_APPROACH,
+    guard: ImageGuard = DEFAULT_GUARD,
 ) -> TrialResult:
     """Run one attempt of Algorithm 1 through `session` (which the caller has claimed).
 
@@ -147,23 +255,41 @@ def run_open_loop_trial(
     x_initial, u_start = pose0.as_array(n), u_prev.copy()
     applied: list[np.ndarray] = []
     image_at = set(imaging_steps(steps, imaging_budget))
+    disturbances: list[np.ndarray] = []
+    fired_at: int | None = None
     started_s = session.now_s()
     for k in range(steps):
         check_cancel()
-        if k in image_at:
+        if k in image_at and fired_at is None:
             pose = session.measure_pose()
             record("image", None, None, pose)
             x_sim = controller.simulate(x_initial, np.array(applied), u_start)[-1]
             bias = pose.as_array(n) - x_sim
-            current = controller.plan(x_sim, _aim(controller, target, bias, x_sim), steps - k,
-                                      u_prev_kpa=u_prev)
-            offset = k
-            replans.append(current)
+            disturbances.append(bias)
+            aim = _aim(controller, target, bias, x_sim)
+            replan = None if guard.estimates_grew(disturbances) else controller.plan(
+                x_sim, aim, steps - k, u_prev_kpa=u_prev)
+            if replan is None or guard.plan_misses(replan, aim):
+                log.info("image guard fired at step %d: disturbance estimates %s mm", k,
+                         [round(float(np.linalg.norm(d[:2])), 2) for d in disturbances])
+                fired_at, current, offset = k, plan, 0
+            else:
+                current, offset = replan, k
+                replans.append(current)
         u_prev = current.pressures_kpa[k - offset]
+        if fired_at is not None:  # back to the open-loop plan, within the rate window
+            step = limits.max_pressure_rate_kpa_s * period
+            u_prev = np.clip(u_prev, applied[-1] - step, applied[-1] + step)
         session.set_pressures_kpa(u_prev)
         applied.append(u_prev)
         session.wait_s(period)
         record("move", u_prev, current.predicted_states[k - offset + 1], None)
+    final_kpa = u_prev
+    for u in approach.pressures(final_kpa, limits, period):
+        check_cancel()
+        session.set_pressures_kpa(u)
+        session.wait_s(period)
+        record("approach", u, None, None)
     if stage_offset_mm:
         session.move_stage_mm(session.stage_mm() + float(stage_offset_mm))
         while session.stage_moving():
@@ -192,8 +318,10 @@ def run_open_loop_trial(
         time_to_stable_s=None if since is None else since - started_s,
         samples=samples,
         plan=plan,
-        images_used=len(replans),
+        images_used=len(disturbances),
         replans=replans,
+        disturbances=disturbances,
+        guard_fired_at=fired_at,
     )
 
 
@@ -220,6 +348,8 @@ def trial_summary(result: TrialResult) -> dict[str, Any]:
         "error_deg": result.error_deg,
         "time_to_stable_s": result.time_to_stable_s,
         "images_used": result.images_used,
+        "disturbances_mm": [np.round(d, 3).tolist() for d in result.disturbances],
+        "guard_fired_at": result.guard_fired_at,
         "clipped_steps": result.plan.clipped_steps,
         "fallback_steps": sum(bool(r.get("fallback")) for r in result.plan.solver_log),
     }

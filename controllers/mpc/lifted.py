@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
 from controllers.models.base import LiftedLinearModel
+from controllers.mpc.equilibrium import equilibrium_target
 from controllers.mpc.qp import CondensedQP, CostWeights, condense
 from controllers.mpc.solver import QPSolver, SolveResult
 from hardware.errors import ConfigError
@@ -24,11 +26,13 @@ log = logging.getLogger(__name__)
 
 CLIP_TOL_KPA = 0.01
 """A projection onto the limits that moves a pressure by more than this counts as a clip."""
+MONOTONE_DEADBAND_KPA = 0.5
+"""A chamber this close to its target pressure may move either way in a monotone plan."""
 
 
 @dataclass(frozen=True)
 class MPCSettings:
-    """Horizon and cost weights of eq. 13, in normalised units.
+    """Horizon, target and cost weights of eq. 13, in normalised units.
 
     Each weight is divided by the squared spread of what it weighs, so the defaults hold for
     mm-scale SSM states and tanh-scale neural lifts alike: the lifted error by the spread of
@@ -47,19 +51,31 @@ class MPCSettings:
     input_weight: float = 1e-6
     increment_weight: float = 1e-3
     rate_limited: bool = True
+    monotone: bool = False
+    target: Literal["lift", "equilibrium"] = "equilibrium"
+    reference_weight: float = 100.0
     eps: float = 1e-4
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
             raise ConfigError(f"MPC horizon must be at least 1 step, got {self.horizon}")
         weights = ("lifted_weight", "terminal_weight", "readout_weight", "input_weight",
-                   "increment_weight")
+                   "increment_weight", "reference_weight")
         for name in weights:
             if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
                 raise ConfigError(f"MPC {name} must be finite and >= 0, got {getattr(self, name)}")
         if self.input_weight + self.increment_weight <= 0:
             raise ConfigError("MPC input_weight or increment_weight must be positive so that "
                               "the QP is strictly convex")
+        if self.target not in ("lift", "equilibrium"):
+            raise ConfigError(f"MPC target must be 'lift' or 'equilibrium', got {self.target!r}")
+        if self.monotone and not self.rate_limited:
+            raise ConfigError("a monotone MPC plan constrains the increments, which only a "
+                              "rate-limited plan has rows for")
+
+
+PAPER_MPC = MPCSettings(target="lift", monotone=False)
+"""The paper's MPC (eq. 13): the lifted target gamma(x_des), no input reference."""
 
 
 @dataclass
@@ -96,6 +112,26 @@ class MPCPlan:
         return sum(r.fallback for r in self.log)
 
 
+@dataclass(frozen=True)
+class Monotone:
+    """A monotone plan's constraint: chamber j moves only in ``direction[j]`` (+1 up, -1
+    down, 0 either way) and never beyond ``stop_kpa[j]``, the target's pressure."""
+
+    direction: np.ndarray
+    stop_kpa: np.ndarray
+
+    def box(self, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The input box narrowed so that no chamber passes its stop."""
+        return (np.where(self.direction < 0, np.maximum(low, self.stop_kpa), low),
+                np.where(self.direction > 0, np.minimum(high, self.stop_kpa), high))
+
+    def window(self, u_prev: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+        """The pressures one step may reach from u_prev: the rate window, one way only."""
+        low, high = self.box(u_prev - step, u_prev + step)
+        return (np.where(self.direction > 0, u_prev, low),
+                np.where(self.direction < 0, u_prev, high))
+
+
 class LiftedMPC:
     """Eq. 13 on one model: condensed once per (model, horizon); per step q, l, u only."""
 
@@ -106,8 +142,11 @@ class LiftedMPC:
         control_period_s: float,
         settings: MPCSettings | None = None,
         state_samples: np.ndarray | None = None,
+        input_samples: np.ndarray | None = None,
     ) -> None:
-        """`state_samples` (S, n): states spanning the workspace, to scale the weights.
+        """`state_samples` (S, n): states spanning the workspace, to scale the weights, and
+        `input_samples` (S, m), the pressures each is held under (a model with memory lifts
+        a state with its inputs; None: vented).
 
         Without them every lifted coordinate and state has spread 1.
         """
@@ -123,7 +162,8 @@ class LiftedMPC:
         else:
             # NINK's u_tilde is no pressure: its rate is limited after decoding (_to_pressure).
             self.max_step = None
-        z_spread, x_spread = self._spreads(state_samples)
+        z_spread, x_spread = self._spreads(state_samples, input_samples)
+        self.state_spread = x_spread
         readout = model.linear_readout
         s = self.settings
         if s.readout_weight > 0 and readout is None:
@@ -138,6 +178,8 @@ class LiftedMPC:
             Rw=s.input_weight * np.diag(1.0 / u_half**2) / m,
             S=s.increment_weight * np.diag(1.0 / u_half**2) / m,
             terminal=s.terminal_weight,
+            Rref=(s.reference_weight * np.diag(1.0 / u_half**2) / m
+                  if s.target == "equilibrium" else None),
         )
         self.qp: CondensedQP = condense(
             np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float), self.weights,
@@ -161,29 +203,59 @@ class LiftedMPC:
                               "inside the safety limits")
         return low, high
 
-    def _spreads(self, samples: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    def _spreads(self, samples: np.ndarray | None, inputs: np.ndarray | None
+                 ) -> tuple[np.ndarray, np.ndarray]:
         n, N = self.model.n_state, self.model.n_lift
         if samples is None:
             return np.ones(N), np.ones(n)
         X = np.asarray(samples, dtype=float).reshape(-1, n)
-        return self.model.lift(X).std(axis=0), X.std(axis=0)
+        U = None if inputs is None else np.asarray(inputs, dtype=float).reshape(len(X), -1)
+        return self.model.lift_held(X, U).std(axis=0), X.std(axis=0)
 
     # ----------------------------------------------------------------- one step
-    def target_term(self, x_des: np.ndarray) -> np.ndarray:
-        """The part of q fixed by the target state x_des (n,): gamma(x_des) and x_des."""
+    def target_term(self, x_des: np.ndarray, u_des: np.ndarray | None = None) -> np.ndarray:
+        """The part of q fixed by the target state x_des (n,): gamma(x_des) and x_des.
+
+        A model with memory lifts x_des as held under u_des, the pressure it holds there.
+        """
         x_des = np.asarray(x_des, dtype=float).reshape(self.model.n_state)
-        return self.qp.target_term(self.model.lift(x_des), x_des)
+        return self.qp.target_term(self.model.lift_held(x_des, u_des), x_des)
+
+    def lifted_target(self, x_des: np.ndarray, u_des: np.ndarray | None
+                      ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(z_des, the target's pressure): gamma(x_des) and u_des as given ("lift"), or the
+        model's fixed point at x_des and its pressure ("equilibrium", refined from u_des, or
+        from the middle of the input box without one)."""
+        x_des = np.asarray(x_des, dtype=float).reshape(self.model.n_state)
+        if self.settings.target == "lift":
+            return self.model.lift_held(x_des, u_des), u_des
+        if self.model.input_is_linear:
+            low, high = self.low, self.high
+        else:
+            low = np.full(self.model.n_input, self.limits.min_pressure_kpa)
+            high = np.full(self.model.n_input, self.limits.max_pressure_kpa)
+        guess = (low + high) / 2.0 if u_des is None else u_des
+        return equilibrium_target(self.model, x_des, guess, low, high, self.state_spread)
 
     def solve_step(
         self, q_target: np.ndarray, z: np.ndarray, v_prev: np.ndarray,
-        warm: np.ndarray | None,
+        warm: np.ndarray | None, monotone: Monotone | None = None,
     ) -> SolveResult:
-        """Build q, l, u for the lifted state z and the previous input, and solve."""
+        """Build q, l, u for the lifted state z and the previous input, and solve.
+
+        A monotone plan of a pressure-input model gets its direction as increment bounds and
+        its stop as the box (NINK's, whose u_tilde is no pressure, is projected after
+        decoding instead, in _to_pressure).
+        """
         q = self.qp.linear_term(q_target, z, v_prev)
-        lo, hi = self.qp.bounds(v_prev, self.low, self.high, self.max_step)
+        low, high, direction = self.low, self.high, None
+        if monotone is not None and self.max_step is not None:
+            (low, high), direction = monotone.box(low, high), monotone.direction
+        lo, hi = self.qp.bounds(v_prev, low, high, self.max_step, direction)
         return self.solver.solve(q, lo, hi, warm)
 
-    def _to_pressure(self, x: np.ndarray, v: np.ndarray, u_prev: np.ndarray
+    def _to_pressure(self, x: np.ndarray, v: np.ndarray, u_prev: np.ndarray,
+                     monotone: Monotone | None = None
                      ) -> tuple[np.ndarray, np.ndarray, bool]:
         """(pressure to apply, the u_tilde that pressure really is, clipped?) for one step.
 
@@ -196,7 +268,9 @@ class LiftedMPC:
         u = raw
         if self.settings.rate_limited:
             step = self.limits.max_pressure_rate_kpa_s * self.control_period_s
-            u = np.clip(u, u_prev - step, u_prev + step)
+            lo, hi = ((u_prev - step, u_prev + step) if monotone is None
+                      else monotone.window(u_prev, step))
+            u = np.clip(u, lo, hi)
         u = np.clip(u, self.limits.min_pressure_kpa, self.limits.max_pressure_kpa)
         moved = float(np.max(np.abs(u - raw)))
         if moved == 0.0:
@@ -208,7 +282,8 @@ class LiftedMPC:
 
     # ----------------------------------------------------------------- Algorithm 1
     def plan(self, x0: np.ndarray, x_des: np.ndarray, steps: int,
-             u_prev_kpa: np.ndarray | None = None) -> MPCPlan:
+             u_prev_kpa: np.ndarray | None = None,
+             u_des_kpa: np.ndarray | None = None) -> MPCPlan:
         """Run the MPC for `steps` steps on the model's own predictions (Algorithm 1).
 
         x0 is lifted once and the prediction runs in the lifted space, z <- A z + B u_tilde,
@@ -218,7 +293,9 @@ class LiftedMPC:
         diverge in our tests.) `u_prev_kpa` is the pressure already applied (zeros:
         vented); it anchors the rate limit and the first increment. A failed or inaccurate
         solve falls back to the shifted previous plan (before any plan exists: holding the
-        previous input).
+        previous input). `u_des_kpa` is the pressure the model holds at the target: it sets
+        each chamber's direction when the settings ask for a monotone plan, and a model with
+        memory lifts the target as held under it (x0 as held under `u_prev_kpa`).
         """
         if steps < 1:
             raise ConfigError(f"a plan needs at least one step, got {steps}")
@@ -228,15 +305,22 @@ class LiftedMPC:
                   else np.asarray(u_prev_kpa, dtype=float).reshape(m))
         v_prev = (u_prev if self.model.input_is_linear
                   else np.clip(self.model.encode_input(x, u_prev), self.low, self.high))
-        q_target = self.target_term(x_des)
+        z_des, u_des = self.lifted_target(x_des, u_des_kpa)
+        q_target = self.qp.target_term(z_des, np.asarray(x_des, dtype=float).reshape(n))
+        if self.settings.target == "equilibrium":
+            v_des = u_des if self.model.input_is_linear else np.clip(
+                self.model.encode_input(np.asarray(x_des, dtype=float), u_des), self.low,
+                self.high)
+            q_target = q_target + self.qp.reference_term(v_des)
+        monotone = self._monotone(u_prev, u_des)
         warm: np.ndarray | None = None
         pressures = np.empty((steps, m))
         states = np.empty((steps + 1, n))
         states[0] = x
         records: list[StepRecord] = []
-        z = self.model.lift(x)
+        z = self.model.lift_held(x, u_prev)
         for k in range(steps):
-            result = self.solve_step(q_target, z, v_prev, warm)
+            result = self.solve_step(q_target, z, v_prev, warm, monotone)
             if result.ok:
                 V = result.x
             else:
@@ -244,7 +328,7 @@ class LiftedMPC:
                                                           self.settings.horizon)
                 log.warning("MPC step %d: solver %s after %d iterations; using the shifted "
                             "previous plan", k, result.status, result.iterations)
-            u, v, clipped = self._to_pressure(x, V[:m], u_prev)
+            u, v, clipped = self._to_pressure(x, V[:m], u_prev, monotone)
             records.append(StepRecord(k, result.status, result.iterations,
                                       result.solve_time_s, not result.ok, clipped))
             pressures[k] = u
@@ -254,6 +338,17 @@ class LiftedMPC:
             u_prev, v_prev = u, v
             warm = np.concatenate([V[m:], V[-m:]])
         return MPCPlan(pressures, states, records)
+
+    def _monotone(self, u_prev: np.ndarray, u_des: np.ndarray | None) -> Monotone | None:
+        """Each chamber's way toward u_des (either way within MONOTONE_DEADBAND_KPA), or None
+        when the plan is free."""
+        if not self.settings.monotone:
+            return None
+        if u_des is None:
+            raise ConfigError("a monotone plan needs the target's pressure (u_des_kpa)")
+        stop = np.asarray(u_des, dtype=float).reshape(u_prev.shape)
+        gap = stop - u_prev
+        return Monotone(np.where(np.abs(gap) <= MONOTONE_DEADBAND_KPA, 0.0, np.sign(gap)), stop)
 
 
 def _inverse_square(spread: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.evaluation.report import evaluate_models
+from controllers.models.delay import DelayEmbedded, embed_dataset
 from controllers.models.linear import LinearStateSpace
 from controllers.models.monomial import MonomialKoopman
 from controllers.models.pcc import PCCModel
@@ -109,6 +110,9 @@ def train_model(
     preset_name = preset if isinstance(preset, str) else "custom"
     data = dataset.with_states(state_columns) if state_columns else dataset
     fit_set, test = data.split_by_trial()
+    delays = config.delays if kind != "pcc" else 0  # PCC is static: no memory to give it
+    if delays:  # the models learn the delay-embedded states (controllers/models/delay.py)
+        fit_set = embed_dataset(fit_set, delays)
     started = time.perf_counter()
     history: list[dict[str, Any]] = []
     best_epoch = None
@@ -119,12 +123,17 @@ def train_model(
             val_ids = val.trial_ids()
         else:
             train, val = fit_set, None
-        model, history, best_epoch = train_neural(kind, train, val, config, seed, progress)
+        model, history, best_epoch = train_neural(
+            kind, train, val, config, seed, progress,
+            input_state_dims=data.n_state if delays else None)
     else:
         train = fit_set
-        model = {"mbkm": lambda: MonomialKoopman(ridge=config.ridge),
+        model = {"mbkm": lambda: MonomialKoopman(degree=config.monomial_degree,
+                                                 ridge=config.ridge),
                  "ssm": lambda: LinearStateSpace(ridge=config.ridge),
                  "pcc": PCCModel}[kind]().fit(train)
+    if delays:
+        model = DelayEmbedded(model, delays, data.state_columns, data.input_columns)
     wall = time.perf_counter() - started
     result = evaluate_models({kind: model}, test, config.horizon)
     metrics = result.metrics_of(kind)

@@ -1,4 +1,4 @@
-"""`catheter collect`: record a dataset with the paper's protocol through the rig session."""
+"""`catheter collect`: record a dataset with a named protocol through the rig session."""
 
 from __future__ import annotations
 
@@ -6,7 +6,13 @@ import argparse
 import time
 from pathlib import Path
 
-from hardware.collect import CollectionInterruptedError, CollectionProtocol, collect_dataset
+from hardware.collect import (
+    DEFAULT_PROTOCOL,
+    PROTOCOLS,
+    CollectionInterruptedError,
+    CollectionProtocol,
+    collect_dataset,
+)
 from hardware.session import RigConfig, open_session
 
 DEFAULT_OUT = Path("data/datasets/default")
@@ -17,6 +23,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant-config", type=Path, default=None,
                         help="plant-config JSON for the simulated bench (docs/plant-config.md)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bench and protocol")
+    parser.add_argument("--protocol", choices=list(PROTOCOLS), default=DEFAULT_PROTOCOL,
+                        help="collection protocol: 'paper' is the paper's random walk "
+                             "(reproduces its tables); the others add holds "
+                             f"(default {DEFAULT_PROTOCOL}, docs/models.md)")
     parser.add_argument("--trials", default="500,500,500,500,586",
                         help="comma-separated samples per trial (paper: 500,500,500,500,586)")
     parser.add_argument("--serial-port", default=None, help="collect from the real rig")
@@ -29,11 +39,12 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     sizes = tuple(int(s) for s in args.trials.split(",") if s.strip())
-    protocol = CollectionProtocol(trial_sizes=sizes)
+    protocol = CollectionProtocol(**{**PROTOCOLS[args.protocol].model_dump(),
+                                     "trial_sizes": sizes})
     config = rig_config_from_args(args)
     started = time.perf_counter()
-    with open_session(config) as session, tqdm(total=protocol.n_samples, unit="sample",
-                                               desc="collecting") as bar:
+    with open_session(config) as session, session.claim("catheter collect"), \
+            tqdm(total=protocol.n_samples, unit="sample", desc="collecting") as bar:
         def progress(done: int, total: int) -> None:
             bar.update(done - bar.n)
 
@@ -50,12 +61,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def rig_config_from_args(args: argparse.Namespace) -> RigConfig:
+def rig_config_from_args(args: argparse.Namespace, bench_seed: int | None = None) -> RigConfig:
+    """The rig of the command line; `bench_seed` (default ``args.seed``) seeds the bench."""
+    seed = args.seed if bench_seed is None else bench_seed
     if args.serial_port:
         camera = int(args.camera) if args.camera and args.camera.isdigit() else args.camera
         return RigConfig(backend="serial", serial_port=args.serial_port, camera_source=camera,
-                         calibration_path=args.calibration, seed=args.seed)
-    return RigConfig(plant_config_path=args.plant_config, seed=args.seed)
+                         calibration_path=args.calibration, seed=seed)
+    return RigConfig(plant_config_path=args.plant_config, seed=seed,
+                     sim_link_timeout_s=getattr(args, "sim_link_timeout_s", 0.5))
 
 
 def _print_summary(dataset, folder: Path, elapsed_s: float) -> None:
