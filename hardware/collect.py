@@ -160,7 +160,7 @@ def collect_dataset(
             done += 1
             if progress is not None:
                 progress(done, protocol.n_samples)
-    session.set_pressures_kpa(np.full(n_in, low))
+    session.zero_targets()  # the normal end of a collection: targets to zero (VENT is the e-stop's)
     return _build(rows, protocol, seed, session)
 
 

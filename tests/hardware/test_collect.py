@@ -110,6 +110,14 @@ def test_a_dither_alternates_with_a_decaying_amplitude_and_ends_on_its_pressure(
     assert np.array_equal(decaying_dither(np.array([1.0]), 5.0, 1, 0.0, 60.0), [[1.0]])
 
 
+def test_a_collection_ends_with_zero_targets_not_a_vent() -> None:
+    """Even a protocol whose walk never goes below 5 kPa ends at zero, unlatched."""
+    with open_session(RigConfig(seed=3)) as session, session.claim("test"):
+        collect_dataset(session, SHORT.model_copy(update={"pressure_min_kpa": 5.0}), seed=3)
+        status = session.status()
+    assert status.commanded_kpa == (0.0, 0.0) and not status.estop_latched
+
+
 def test_manifest_records_provenance(dataset: Dataset) -> None:
     m = dataset.manifest
     assert m["seed"] == 5
