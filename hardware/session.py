@@ -474,6 +474,14 @@ class RigSession:
             raise
 
 
+def default_plant_config_hash() -> str:
+    """The default simulated plant's `plant_config_hash`, as a session's provenance records
+    it: what tells a caller that a rig is the default plant (whose calibrations it ships)."""
+    from hardware.plant import load_plant_config
+
+    return load_plant_config(None).config_hash()
+
+
 def open_session(config: RigConfig | None = None, *,
                  transport_factory: TransportFactory | None = None,
                  camera_wrapper: CameraWrapper | None = None) -> RigSession:

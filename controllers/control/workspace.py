@@ -144,7 +144,7 @@ class Workspace:
     def x_intervals_at(self, y: float) -> np.ndarray:
         """(I, 2) sorted, merged [x_low, x_high] where the line at state y crosses the
         surface in (x, y) coordinates (empty when it misses it)."""
-        tri, _, _ = self._triangles((0, 1))
+        tri, _, _ = self.triangles((0, 1))
         ya, yb = tri[..., 1], np.roll(tri[..., 1], -1, axis=1)
         xa, xb = tri[..., 0], np.roll(tri[..., 0], -1, axis=1)
         lo, hi = np.minimum(ya, yb), np.maximum(ya, yb)

@@ -26,7 +26,7 @@ from controllers.experiments.common import settle
 from controllers.experiments.provenance import RIG_IDENTITY_KEYS, RigMismatchError, rig_mismatches
 from controllers.phantom import Phantom
 from hardware.errors import ConfigError
-from hardware.plant import load_plant_config
+from hardware.session import default_plant_config_hash
 
 if TYPE_CHECKING:
     from hardware.session import RigSession
@@ -97,7 +97,7 @@ def with_headings(phantom: Phantom, headings: list[dict[str, Any]]) -> Phantom:
 def is_default_plant(provenance: dict[str, Any]) -> bool:
     """Whether the session runs the default simulated plant (whose headings the file holds)."""
     return (provenance.get("backend") == "simulated"
-            and provenance.get("plant_config_hash") == load_plant_config(None).config_hash())
+            and provenance.get("plant_config_hash") == default_plant_config_hash())
 
 
 def phantom_for_rig(session: RigSession, phantom: Phantom, dataset_folder: Path) -> Phantom:

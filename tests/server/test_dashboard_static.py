@@ -17,7 +17,12 @@ IMPORT = re.compile(r"""from\s+"(\./[^"]+)\"""")
 
 
 def text_files() -> list[Path]:
-    return [p for p in STATIC.rglob("*") if p.suffix in {".html", ".js", ".css"}]
+    """Our own pages, scripts and styles. Vendored libraries (static/vendor) are copied
+    unchanged and name URLs in comments and options they never fetch; what they do fetch is
+    checked in a browser with the network cut (tests/browser/test_api_docs_offline.py)."""
+    vendor = STATIC / "vendor"
+    return [p for p in STATIC.rglob("*")
+            if p.suffix in {".html", ".js", ".css"} and vendor not in p.parents]
 
 
 def test_no_asset_comes_from_outside():

@@ -56,7 +56,7 @@ def test_cancel_queued_and_running_jobs(held):
     assert held.post(f"{API}/jobs/{running}/cancel").status_code == 409
     assert held.post(f"{API}/jobs/999/cancel").status_code == 404
     commands = [c for c in held.session.commands if c[0] == "pressures"]
-    assert len(commands) == 63 + 1  # collection: 2 x (rest + 30 steps) + end; step 1 only
+    assert len(commands) == 62 + 1  # collection: 2 x (rest + 30 steps) (it ends zeroed); step 1
 
 
 @BOTH_STORES

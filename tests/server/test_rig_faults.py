@@ -18,7 +18,6 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
-import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from server_fakes import LOCAL_URL, Console, health, make_settings, wait_until
@@ -102,11 +101,8 @@ def module_rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FaultRig]:
         console = Console(client, bench.session, None, {})  # type: ignore[arg-type]
         dataset_id = console.collect(sizes=(60, 60))
         console.train(dataset_id)
-        # a pose the bench really reached: the sample nearest the middle of the data
-        xy = console.state.registry.load_dataset(dataset_id).states[:, :2]
-        x_mm, y_mm = xy[np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1))]
         yield FaultRig(bench.session, bench.firmware, bench.transport, bench.camera, console,
-                       injector, {"x_mm": float(x_mm), "y_mm": float(y_mm)})
+                       injector, console.trial_body()["target"])  # inside the model's reach
 
 
 @pytest.fixture

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
-import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from server_fakes import LOCAL_URL, Console, health, make_settings, wait_until
@@ -43,7 +42,7 @@ STARTUP_S = 120.0
 @dataclass(frozen=True)
 class Prepared:
     """A data folder with a dataset collected on the simulated bench of SEED and an active
-    SSM model trained on it, and a target the bench really reached."""
+    SSM model trained on it, and a target inside its reachable workspace."""
 
     data_dir: Path
     target: dict[str, float]
@@ -57,9 +56,8 @@ def prepared(tmp_path_factory: pytest.TempPathFactory) -> Prepared:
         console = Console(client, None, None, {})  # type: ignore[arg-type]
         dataset_id = console.collect(sizes=(60, 60))
         console.train(dataset_id)
-        xy = console.state.registry.load_dataset(dataset_id).states[:, :2]
-    x_mm, y_mm = xy[np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1))]
-    return Prepared(settings.data_dir, {"x_mm": float(x_mm), "y_mm": float(y_mm)})
+        target = console.trial_body()["target"]  # inside the model's reachable workspace
+    return Prepared(settings.data_dir, target)
 
 
 @pytest.fixture
