@@ -112,8 +112,13 @@ class KoopmanNet(nn.Module):
         return torch.stack(zs, dim=1)
 
 
+def _to_numpy(t: torch.Tensor) -> np.ndarray:
+    """A float64 numpy copy of `t` from whatever device it is on."""
+    return t.detach().cpu().double().numpy().copy()
+
+
 def _numpy_layers(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [(m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy())
+    return [(_to_numpy(m.weight).T.copy(), _to_numpy(m.bias))
             for m in seq if isinstance(m, nn.Linear)]
 
 
@@ -158,8 +163,8 @@ class NeuralKoopman(LiftedLinearModel):
         """Copy the network's weights to the numpy arrays every non-training call uses."""
         self._enc = _numpy_layers(self.net.state_encoder)
         self._dec = _numpy_layers(self.net.state_decoder)
-        self._A = self.net.A.detach().double().numpy().copy()
-        B_scaled = self.net.B.detach().double().numpy().copy()
+        self._A = _to_numpy(self.net.A)
+        B_scaled = _to_numpy(self.net.B)
         if self.input_is_linear:
             self._B = B_scaled / self.input_scaler.half  # u_tilde in kPa
         else:
@@ -231,11 +236,12 @@ class NeuralKoopman(LiftedLinearModel):
         return model_manifest(self, lifting)
 
     def state_dict_for_artifact(self) -> dict[str, torch.Tensor]:
-        """The network's state_dict plus scalers and u_tilde bounds, all plain tensors."""
+        """The network's state_dict (on the CPU) plus scalers and u_tilde bounds, all plain
+        tensors."""
         arrays = {**self.state_scaler.to_arrays("state"), **self.input_scaler.to_arrays("input")}
         low, high = self.input_tilde_bounds
         arrays.update(tilde_low=low, tilde_high=high)
-        out = {f"net.{k}": v for k, v in self.net.state_dict().items()}
+        out = {f"net.{k}": v.detach().cpu() for k, v in self.net.state_dict().items()}
         out.update({f"aux.{k}": torch.as_tensor(np.asarray(v, dtype=float))
                     for k, v in arrays.items()})
         return out

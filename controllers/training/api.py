@@ -18,6 +18,7 @@ from controllers.models.linear import LinearStateSpace
 from controllers.models.monomial import MonomialKoopman
 from controllers.models.pcc import PCCModel
 from controllers.training.config import TrainConfig, resolve_config
+from controllers.training.device import resolve_device
 from controllers.training.neural import ProgressCallback, train_neural
 from hardware.dataset import Dataset
 from hardware.errors import ConfigError
@@ -43,6 +44,8 @@ class TrainReport:
     metrics: dict[str, Any]
     history: list[dict[str, Any]] = field(default_factory=list)
     best_epoch: int | None = None
+    updates: int = 0
+    device: str = "cpu"
 
     def held_out_rmse(self, regime: str = "r_step") -> dict[str, float]:
         """{state: RMSE} on the held-out trial."""
@@ -53,7 +56,8 @@ class TrainReport:
                 "seed": self.seed, "wall_time_s": self.wall_time_s,
                 "train_trials": self.train_trials, "validation_trials": self.validation_trials,
                 "held_out_trials": self.held_out_trials, "metrics": self.metrics,
-                "best_epoch": self.best_epoch, "history": self.history}
+                "best_epoch": self.best_epoch, "updates": self.updates, "device": self.device,
+                "history": self.history}
 
     def plot_curve(self, path: str | Path) -> Path:
         """Training curve (train and validation loss per epoch, log scale) as a PNG."""
@@ -95,31 +99,38 @@ def train_model(
     seed: int = 0,
     state_columns: tuple[str, ...] | list[str] | None = None,
     progress: ProgressCallback | None = None,
+    device: str = "cpu",
     **overrides: Any,
 ) -> tuple[Any, TrainReport]:
     """Fit a model of `kind` (one of MODEL_KINDS) and score it on the held-out last trial.
 
     ``state_columns`` picks the states (e.g. ("x_mm", "y_mm") for position-only);
-    ``overrides`` replace fields of the preset's TrainConfig (e.g. ``max_epochs=5``).
-    The model's manifest records the dataset hash, seed, config, version and metrics.
+    ``device`` ("auto", "cpu" or "cuda") is where NINK and LINK train (the other kinds are
+    numpy fits); ``overrides`` replace fields of the preset's TrainConfig (e.g.
+    ``max_updates=500``, or ``max_epochs=5`` for an epoch budget). The model's manifest
+    records the dataset hash, seed, config, device, updates run, version and metrics.
     """
     if kind not in MODEL_KINDS:
         raise ConfigError(f"unknown model kind {kind!r}; choose one of {MODEL_KINDS}")
     config = resolve_config(preset, **overrides)
+    neural = kind in ("nink", "link")
+    device_name = resolve_device(device) if neural else "cpu"
     preset_name = preset if isinstance(preset, str) else "custom"
     data = dataset.with_states(state_columns) if state_columns else dataset
     fit_set, test = data.split_by_trial()
     started = time.perf_counter()
     history: list[dict[str, Any]] = []
     best_epoch = None
+    updates = 0
     val_ids: list[int] = []
-    if kind in ("nink", "link"):
+    if neural:
         if len(fit_set.trial_ids()) >= 2:
             train, val = fit_set.split_by_trial()
             val_ids = val.trial_ids()
         else:
             train, val = fit_set, None
-        model, history, best_epoch = train_neural(kind, train, val, config, seed, progress)
+        model, history, best_epoch, updates = train_neural(kind, train, val, config, seed,
+                                                           progress, device_name)
     else:
         train = fit_set
         model = {"mbkm": lambda: MonomialKoopman(ridge=config.ridge),
@@ -129,7 +140,7 @@ def train_model(
     result = evaluate_models({kind: model}, test, config.horizon)
     metrics = result.metrics_of(kind)
     report = TrainReport(kind, preset_name, config, seed, wall, train.trial_ids(), val_ids,
-                         test.trial_ids(), metrics, history, best_epoch)
+                         test.trial_ids(), metrics, history, best_epoch, updates, device_name)
     model.provenance = {
         "dataset": {"content_hash": dataset.content_hash(),
                     "source": dataset.manifest.get("source"), "n_samples": dataset.n_samples,
@@ -137,7 +148,8 @@ def train_model(
                     "held_out_trials": report.held_out_trials},
         "seed": seed,
         "training": {"preset": preset_name, **config.model_dump(), "wall_time_s": wall,
-                     "epochs_run": len(history), "best_epoch": best_epoch},
+                     "epochs_run": len(history), "best_epoch": best_epoch,
+                     "updates_run": updates, "device": device_name},
         "software_version": software_version(),
         "metrics": {"horizon": config.horizon, **metrics},
     }

@@ -31,13 +31,23 @@ class TrainConfig(BaseModel):
 
     batch_size: int = Field(8, ge=1)
     lr: float = Field(1e-3, gt=0.0)
-    max_epochs: int = Field(200, ge=1)
+    max_epochs: int = Field(200, ge=1, description="passes over the training windows of the "
+                            "first phase; unused when max_updates is set")
+    max_updates: int | None = Field(
+        None, ge=1, description="the first phase's budget in optimiser updates, whatever the "
+        "dataset size: every batch is full (a batch may span two shuffles of the windows), "
+        "the cosine decay runs over the updates and the validation trial is scored "
+        "`validations` times, evenly spaced; None: max_epochs passes over the data")
+    validations: int = Field(60, ge=1, description="with max_updates: how often the "
+                             "validation trial is scored over the budget (patience counts "
+                             "these scorings)")
     decoder_epochs: int = Field(0, ge=0, description="decoder-only phase on the frozen lifting")
     horizon: int = Field(DEFAULT_HORIZON, ge=1, description="R of the R-step loss")
     schedule: Literal["paper", "joint"] = "paper"
     lr_schedule: Literal["constant", "cosine"] = "constant"
     patience: int | None = Field(None, ge=1, description="early stopping on the validation "
-                                 "trial; None trains every epoch")
+                                 "trial after this many epochs (or validations, with "
+                                 "max_updates) without improvement; None trains to the end")
     input_state: InputState = Field(
         "recorded", description="the state NINK's input encoder sees in the R-step rollout: "
         "the recorded x_k (eq. 10 as written) or the decoded prediction, as predict() and "
@@ -74,11 +84,17 @@ PRESETS: dict[str, TrainConfig] = {
 
 
 def resolve_config(preset: str | TrainConfig, **overrides: object) -> TrainConfig:
-    """A preset by name (or a config) with field overrides applied."""
+    """A preset by name (or a config) with field overrides applied.
+
+    Overriding ``max_epochs`` without ``max_updates`` asks for an epoch budget: it clears
+    the preset's update budget (``fast`` with ``max_epochs=60`` is the epoch-based preset).
+    """
     if isinstance(preset, TrainConfig):
         base = preset
     elif preset in PRESETS:
         base = PRESETS[preset]
     else:
         raise ConfigError(f"unknown training preset {preset!r}; choose one of {list(PRESETS)}")
+    if "max_epochs" in overrides and "max_updates" not in overrides:
+        overrides = {**overrides, "max_updates": None}
     return TrainConfig(**{**base.model_dump(), **overrides}) if overrides else base

@@ -48,6 +48,11 @@ class WindowBatch:
     samples_u: torch.Tensor
     position: torch.Tensor
 
+    def to(self, device: torch.device) -> WindowBatch:
+        """The same batch on `device` (batches are built on the CPU)."""
+        return WindowBatch(*(t.to(device) for t in (self.X, self.U, self.samples_x,
+                                                   self.samples_u, self.position)))
+
     def per_step(self, values: torch.Tensor, inputs: bool = False) -> torch.Tensor:
         """Per-sample values (S, d) -> per window step (B, R+1, d), or (B, R, d) for inputs."""
         pos = self.position[:, :-1] if inputs else self.position
@@ -74,7 +79,7 @@ def r_step_terms(net: KoopmanNet, batch: WindowBatch, input_state: InputState = 
     return LossTerms(torch.mean((z[:, 1:] - gamma[:, 1:]) ** 2),
                      torch.mean((x_hat - batch.X) ** 2),
                      inversion_error(net, batch, recorded_tilde) if with_inverse
-                     else torch.zeros((), dtype=batch.X.dtype))
+                     else torch.zeros((), dtype=batch.X.dtype, device=batch.X.device))
 
 
 def recorded_rollout(net: KoopmanNet, batch: WindowBatch, gamma: torch.Tensor | None = None,
@@ -102,7 +107,7 @@ def inversion_error(net: KoopmanNet, batch: WindowBatch,
                     recorded_tilde: torch.Tensor) -> torch.Tensor:
     """NINK's input-decoder term over the windows' recorded pairs; zero for LINK."""
     if not net.nonlinear_input:
-        return torch.zeros((), dtype=batch.X.dtype)
+        return torch.zeros((), dtype=batch.X.dtype, device=batch.X.device)
     u_back = net.decode_input(batch.samples_x, recorded_tilde)
     return torch.mean(batch.per_step((u_back - batch.samples_u) ** 2, inputs=True))
 
@@ -112,6 +117,6 @@ def decoder_terms(net: KoopmanNet, batch: WindowBatch, z: torch.Tensor) -> LossT
     (the input encoder is frozen too, so its outputs carry no gradient)."""
     with torch.no_grad():
         recorded_tilde = net.encode_input(batch.samples_x, batch.samples_u)
-    return LossTerms(torch.zeros((), dtype=batch.X.dtype),
+    return LossTerms(torch.zeros((), dtype=batch.X.dtype, device=batch.X.device),
                      torch.mean((net.state_decoder(z) - batch.X) ** 2),
                      inversion_error(net, batch, recorded_tilde))

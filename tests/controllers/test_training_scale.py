@@ -1,0 +1,124 @@
+"""Training at scale: the update budget, the training device, parallel training."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from controllers.models.artifact import save_model
+from controllers.models.neural import KoopmanNet
+from controllers.training import neural as neural_module
+from controllers.training import resolve_config, train_model
+from controllers.training.device import resolve_device
+from controllers.training.loss import WindowBatch, r_step_terms
+from controllers.training.neural import budget_rounds
+from controllers.training.synthetic import simulate_catheter
+from hardware.dataset import Dataset
+from hardware.errors import ConfigError
+
+
+@pytest.fixture
+def count_updates(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Every optimiser step of the training loop appends to the list."""
+    steps: list[int] = []
+    real = neural_module.make_adam
+
+    def counted(*args, **kwargs):
+        optimizer = real(*args, **kwargs)
+        optimizer.register_step_post_hook(lambda *_: steps.append(1))
+        return optimizer
+
+    monkeypatch.setattr(neural_module, "make_adam", counted)
+    return steps
+
+
+def test_budget_rounds_are_full_batches_in_equal_shares() -> None:
+    gen = torch.Generator().manual_seed(0)
+    rounds = list(budget_rounds(50, 16, max_updates=10, rounds=4, generator=gen))
+    assert [len(r) for r in rounds] == [2, 3, 2, 3]
+    batches = [b for r in rounds for b in r]
+    assert all(len(b) == 16 for b in batches)
+    seen = torch.cat(batches)
+    assert set(seen[:48].tolist()) <= set(range(50)) and len(set(seen[:48].tolist())) == 48
+    tiny = list(budget_rounds(5, 16, max_updates=3, rounds=60, generator=gen))
+    assert len(tiny) == 3 and all(sorted(b.tolist()) == list(range(5)) for r in tiny for b in r)
+
+
+def test_the_budget_caps_the_updates_whatever_the_dataset_size(count_updates) -> None:
+    small = simulate_catheter(n_trials=3, n_samples=120, seed=0)
+    large = simulate_catheter(n_trials=4, n_samples=900, seed=1)
+    for dataset in (small, large):
+        count_updates.clear()
+        model, report = train_model("link", dataset, preset="fast", max_updates=18,
+                                    validations=6, horizon=5, batch_size=32)
+        assert len(count_updates) == 18 == report.updates
+        assert model.manifest["training"]["updates_run"] == 18
+        assert [h["updates"] for h in report.history] == [3, 6, 9, 12, 15, 18]
+    count_updates.clear()
+    _, report = train_model("link", large, preset="fast", max_updates=40, validations=40,
+                            horizon=5, batch_size=32, patience=1, lr=1e-12)
+    assert len(count_updates) == report.updates == 2  # no progress: stops after 2 rounds
+    # The epoch budget grows with the data: one epoch of each dataset.
+    counts = []
+    for dataset in (small, large):
+        count_updates.clear()
+        train_model("link", dataset, preset="fast", max_epochs=1, horizon=5, batch_size=32)
+        counts.append(len(count_updates))
+    assert counts[1] > 10 * counts[0]
+
+
+def test_the_device_is_recorded_in_the_manifest(pose_dataset: Dataset, tmp_path) -> None:
+    for kind, device in (("nink", "cpu"), ("link", "auto"), ("ssm", "auto")):
+        model, report = train_model(kind, pose_dataset, max_updates=2, validations=1,
+                                    horizon=5, device=device)
+        expected = resolve_device(device) if kind != "ssm" else "cpu"
+        assert report.device == expected == model.manifest["training"]["device"]
+        manifest = json.loads((save_model(model, tmp_path / kind) / "manifest.json").read_text())
+        assert manifest["training"]["device"] == expected
+    assert resolve_device("cpu") == "cpu"
+    with pytest.raises(ConfigError, match="unknown training device"):
+        resolve_device("tpu")
+    if not torch.cuda.is_available():
+        assert resolve_device("auto") == "cpu"
+        with pytest.raises(ConfigError, match="sees no CUDA device"):
+            train_model("nink", pose_dataset, max_updates=1, device="cuda")
+
+
+def _tiny_net() -> KoopmanNet:
+    net = KoopmanNet(3, 2, nonlinear_input=True, n_lift=6, state_hidden=(8,), input_hidden=(4,))
+    net.reset_parameters(torch.Generator().manual_seed(0))
+    return net
+
+
+def test_the_loss_runs_forward_and_backward_on_the_meta_device() -> None:
+    """No tensor of the loss is made on the CPU behind the caller's back."""
+    net = _tiny_net().to("meta")
+    X, U = torch.empty(4, 6, 3, device="meta"), torch.empty(4, 5, 2, device="meta")
+    batch = WindowBatch(X, U, torch.empty(24, 3, device="meta"),
+                        torch.empty(24, 2, device="meta"),
+                        torch.arange(24).reshape(4, 6).to("meta"))
+    for input_state in ("recorded", "predicted"):
+        for with_inverse in (True, False):
+            net.zero_grad()
+            terms = r_step_terms(net, batch, input_state, with_inverse)
+            loss = terms.weighted(0.3, 1.0, 1.0)
+            assert loss.device.type == "meta" and terms.inverse.device.type == "meta"
+            loss.backward()
+            assert all(p.grad is not None and p.grad.device.type == "meta"
+                       for name, p in net.named_parameters()
+                       if with_inverse or not name.startswith("input_decoder"))
+
+
+def test_training_and_export_on_another_device() -> None:
+    """The loop and the export on a fake accelerator that refuses CPU operands as CUDA does
+    (tests/controllers/fake_accelerator.py), in a process of its own."""
+    script = Path(__file__).with_name("fake_accelerator.py")
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                            timeout=600, cwd=Path(__file__).parents[2])
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
+    assert "training and export on fakegpu:0 match the CPU" in result.stdout
