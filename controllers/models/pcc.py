@@ -42,17 +42,27 @@ PRESSURE_SCALE_KPA = 60.0
 """Pressures enter the polynomials as q / 60 kPa so the coefficients are of one size."""
 _SMALL = 1e-4
 MAX_NFEV = 200
-"""Function evaluations per start of the fit (each start is one bending-sign guess)."""
+"""Function evaluations per least-squares run (one per bending-sign guess, one refinement)."""
+SEARCH_PAIRS = 1000
+"""Pairs, evenly spaced over the data, on which the bending signs are searched: a larger
+dataset is then refined once, from the best guess, on all its pairs (the search on all
+45,000 pairs of a lab's recording took minutes)."""
 
 
 def _arc_terms(theta: np.ndarray) -> tuple[np.ndarray, ...]:
     """s = sin(t)/t, c = (1 - cos t)/t and their derivatives, stable at t = 0."""
     small = np.abs(theta) < _SMALL
     t = np.where(small, 1.0, theta)
-    s = np.where(small, 1.0 - theta**2 / 6.0, np.sin(t) / t)
-    c = np.where(small, theta / 2.0 - theta**3 / 24.0, (1.0 - np.cos(t)) / t)
-    ds = np.where(small, -theta / 3.0, (t * np.cos(t) - np.sin(t)) / t**2)
-    dc = np.where(small, 0.5 - theta**2 / 8.0, (t * np.sin(t) - (1.0 - np.cos(t))) / t**2)
+    sin, cos, inv = np.sin(t), np.cos(t), 1.0 / t
+    s = sin * inv
+    c = (1.0 - cos) * inv
+    ds = (cos - s) * inv  # (t cos t - sin t) / t^2
+    dc = (sin - c) * inv  # (t sin t - (1 - cos t)) / t^2
+    if small.any():
+        th = theta[small]
+        th2 = th * th
+        s[small], c[small] = 1.0 - th2 / 6.0, th / 2.0 - th * th2 / 24.0
+        ds[small], dc[small] = -th / 3.0, 0.5 - th2 / 8.0
     return s, c, ds, dc
 
 
@@ -164,7 +174,37 @@ class PCCModel(FittedDims):
         # Residuals in units of each state's spread, so mm and deg weigh alike.
         spread = np.where(x_next.std(axis=0) > 1e-9, x_next.std(axis=0), 1.0)
         self.stage_mm_ = float(np.median(stage))
+        m = self.n_input_
+        search = np.unique(np.linspace(0, len(q) - 1, min(len(q), SEARCH_PAIRS)).round()
+                           .astype(int))
+        subsampled = len(search) < len(q)
+        # Measured: on a subsample and in the refinement the exact trust-region steps take
+        # a third of lsmr's time (the lsmr runs stopped at MAX_NFEV unconverged); on a few
+        # hundred pairs lsmr takes a third of theirs.
+        solver = "exact" if subsampled else "lsmr"
+        best = None
+        # The bending direction of each chamber is unknown: start from both signs of each.
+        for signs in np.array(np.meshgrid(*[[-1.0, 1.0]] * m)).reshape(m, -1).T:
+            theta0 = np.column_stack([np.zeros(m), 0.5 * signs, np.zeros(m)])
+            length0 = np.column_stack([np.full(m, self.arc_length_mm), np.zeros((m, 2))])
+            straights0 = np.full(m + 1, self.straight_mm)
+            p0 = np.concatenate([theta0.ravel(), length0.ravel(), straights0])
+            sol = self._least_squares(q[search], stage[search], x_next[search], spread, p0,
+                                      solver)
+            if best is None or sol.cost < best.cost:
+                best = sol
+        if subsampled:
+            best = self._least_squares(q, stage, x_next, spread, best.x, solver)
+        self.params_ = best.x
+        self.u_low_, self.u_high_ = q.min(axis=0), q.max(axis=0)
+        log.info("PCC fitted on %d pairs: rms normalised residual %.4f", len(q),
+                 np.sqrt(2 * best.cost / best.fun.size))
+        return self
 
+    def _least_squares(self, q: np.ndarray, stage: np.ndarray, x_next: np.ndarray,
+                       spread: np.ndarray, p0: np.ndarray, solver: str) -> Any:
+        """scipy's least_squares from p0 on the pairs (q, x_next), analytic Jacobian, with
+        the trust-region `solver` ("lsmr" or "exact")."""
         def residual(params: np.ndarray) -> np.ndarray:
             return ((self._state(q, stage, params) - x_next) / spread).ravel()
 
@@ -183,29 +223,15 @@ class PCCModel(FittedDims):
             return full.reshape(-1, full.shape[-1])
 
         m = self.n_input_
-        best = None
-        # The bending direction of each chamber is unknown: start from both signs of each.
-        for signs in np.array(np.meshgrid(*[[-1.0, 1.0]] * m)).reshape(m, -1).T:
-            theta0 = np.column_stack([np.zeros(m), 0.5 * signs, np.zeros(m)])
-            length0 = np.column_stack([np.full(m, self.arc_length_mm), np.zeros((m, 2))])
-            straights0 = np.full(m + 1, self.straight_mm)
-            p0 = np.concatenate([theta0.ravel(), length0.ravel(), straights0])
-            # Straights and the arcs' rest lengths stay physical (0 .. 10 arc lengths).
-            lower = np.full(p0.shape, -np.inf)
-            upper = np.full(p0.shape, np.inf)
-            lower[6 * m:] = 0.0
-            upper[6 * m:] = 10 * self.arc_length_mm
-            lower[3 * m: 6 * m: 3] = 0.1 * self.arc_length_mm
-            upper[3 * m: 6 * m: 3] = 10 * self.arc_length_mm
-            sol = least_squares(residual, p0, jac=jac, bounds=(lower, upper), x_scale="jac",
-                                tr_solver="lsmr", max_nfev=MAX_NFEV)
-            if best is None or sol.cost < best.cost:
-                best = sol
-        self.params_ = best.x
-        self.u_low_, self.u_high_ = q.min(axis=0), q.max(axis=0)
-        log.info("PCC fitted on %d pairs: rms normalised residual %.4f", len(q),
-                 np.sqrt(2 * best.cost / best.fun.size))
-        return self
+        # Straights and the arcs' rest lengths stay physical (0 .. 10 arc lengths).
+        lower = np.full(p0.shape, -np.inf)
+        upper = np.full(p0.shape, np.inf)
+        lower[6 * m:] = 0.0
+        upper[6 * m:] = 10 * self.arc_length_mm
+        lower[3 * m: 6 * m: 3] = 0.1 * self.arc_length_mm
+        upper[3 * m: 6 * m: 3] = 10 * self.arc_length_mm
+        return least_squares(residual, p0, jac=jac, bounds=(lower, upper), x_scale="jac",
+                             tr_solver=solver, max_nfev=MAX_NFEV)
 
     # ------------------------------------------------------------------ interface
     def tip_state(self, q_kpa: np.ndarray, stage_mm: float | None = None) -> np.ndarray:
