@@ -269,6 +269,14 @@ def build_console(settings: Settings, stack: ExitStack, open_rig: RigOpener,
     return state
 
 
+def default_toolkit(settings: Settings) -> Toolkit:
+    """The real toolkit; it trains on the configured device, the first start's models in
+    parallel (controllers.training.parallel.Trainer)."""
+    from controllers.training.parallel import Trainer
+
+    return Toolkit(train_model=Trainer(device=settings.training_device))
+
+
 def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_session,
                toolkit: Toolkit | None = None,
                bootstrap_progress: BootstrapProgress | None = None,
@@ -279,7 +287,7 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_s
     called once everything runs (the CLI prints the URLs there)."""
     settings = settings or get_settings()
     settings.check_serving()
-    toolkit = toolkit or Toolkit()
+    toolkit = toolkit or default_toolkit(settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

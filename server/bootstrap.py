@@ -12,6 +12,11 @@ the paper's protocol.
 Besides the active full-state model per kind, it trains the variants the experiments need
 (Exp 1 plans on x, y only: ``default-<kind>-xy``), inactive, so that a first start can run
 every experiment. With ``small`` they add about as much training as the defaults (seconds).
+
+The models are independent, so a toolkit whose ``train_model`` can train many at once
+(``controllers.training.parallel.Trainer``, the console's) trains them in parallel
+processes, one per core; each is registered as it finishes. Any other ``train_model`` (a
+test's fake) trains them one after another.
 """
 
 from __future__ import annotations
@@ -56,15 +61,16 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
     dataset_row = _default_dataset(settings, session, registry, toolkit, report)
     full = tuple(dataset_row.state_columns)
     needed = dict.fromkeys(tuple(spec.state_columns) for spec in toolkit.experiments.values())
+    missing: list[tuple[str, tuple[str, ...] | None]] = []
     for columns in (full, *(c for c in needed if c != full)):
         for kind in DEFAULT_KINDS:
             if any(tuple(m.state_columns) == columns for m in registry.list_models(kind)):
                 continue
-            try:
-                _default_model(kind, None if columns == full else columns, dataset_row,
-                               registry, toolkit, report)
-            except (ConfigError, DatasetError) as e:
-                log.error("no default %s model on %s: %s", kind, ", ".join(columns), e)
+            state_columns = None if columns == full else columns
+            if not _register_cached(kind, state_columns, dataset_row, registry, toolkit):
+                missing.append((kind, state_columns))
+    if missing:
+        _train_defaults(missing, dataset_row, registry, toolkit, report)
 
 
 def states_suffix(state_columns: tuple[str, ...] | None) -> str:
@@ -94,32 +100,74 @@ def _default_dataset(settings: Settings, session: RigSession, registry: ModelReg
     return registry.add_dataset(dataset, DEFAULT_DATASET, "bootstrap", OPERATOR)
 
 
-def _default_model(kind: str, state_columns: tuple[str, ...] | None, dataset_row: DatasetRow,
-                   registry: ModelRegistry, toolkit: Any, report: BootstrapProgress) -> None:
-    """Register (cached) or train one default model; only the full-state one is active."""
-    preset = TRAINING_PRESET
-    suffix = states_suffix(state_columns)
-    name = f"default-{kind}{suffix}"
-    activate = state_columns is None
+def _model_name(kind: str, state_columns: tuple[str, ...] | None) -> str:
+    return f"default-{kind}{states_suffix(state_columns)}"
+
+
+def _register_cached(kind: str, state_columns: tuple[str, ...] | None, dataset_row: DatasetRow,
+                     registry: ModelRegistry, toolkit: Any) -> bool:
+    """Register the cached folder of a default model, if there is one; only the full-state
+    one is active."""
+    name = _model_name(kind, state_columns)
     folder = registry.models_dir / name
-    if folder.is_dir():
-        log.info("registering the cached model %s", folder)
-        model = toolkit.load_model(folder)
-        metrics = to_json(model.manifest).get("metrics", {})
-        registry.add_model(model, name=name, kind=kind, dataset_id=dataset_row.id,
-                           preset=preset, seed=BOOTSTRAP_SEED, metrics=metrics,
-                           operator=OPERATOR, activate=activate, folder=Path(folder))
-        return
-    log.info("first start: training the default %s model (preset %s)", name, preset)
+    if not folder.is_dir():
+        return False
+    log.info("registering the cached model %s", folder)
+    model = toolkit.load_model(folder)
+    metrics = to_json(model.manifest).get("metrics", {})
+    registry.add_model(model, name=name, kind=kind, dataset_id=dataset_row.id,
+                       preset=TRAINING_PRESET, seed=BOOTSTRAP_SEED, metrics=metrics,
+                       operator=OPERATOR, activate=state_columns is None, folder=Path(folder))
+    return True
+
+
+def _train_defaults(missing: list[tuple[str, tuple[str, ...] | None]], dataset_row: DatasetRow,
+                    registry: ModelRegistry, toolkit: Any, report: BootstrapProgress) -> None:
+    """Train the missing default models, in parallel where the toolkit can, and register
+    each as it finishes."""
     dataset = Dataset.load(dataset_row.path)
-    step = f"train {kind}{suffix}"
+    steps = [f"train {kind}{states_suffix(columns)}" for kind, columns in missing]
+    log.info("first start: training %s (preset %s)", ", ".join(s[6:] for s in steps),
+             TRAINING_PRESET)
 
-    def on_progress(update: Any) -> None:
-        report(step, int(100 * training_fraction(update)), 100)
+    def on_progress(index: int, update: Any) -> None:
+        report(steps[index], int(100 * training_fraction(update)), 100)
 
-    model, train_report = toolkit.train_model(kind, dataset, preset=preset, seed=BOOTSTRAP_SEED,
-                                              state_columns=state_columns, progress=on_progress)
-    registry.add_model(model, name=name, kind=kind, dataset_id=dataset_row.id, preset=preset,
-                       seed=BOOTSTRAP_SEED, metrics=to_json(train_report), operator=OPERATOR,
-                       activate=activate)
-    report(step, 100, 100)
+    def register(index: int, model: Any, train_report: Any) -> None:
+        kind, columns = missing[index]
+        registry.add_model(model, name=_model_name(kind, columns), kind=kind,
+                           dataset_id=dataset_row.id, preset=TRAINING_PRESET,
+                           seed=BOOTSTRAP_SEED, metrics=to_json(train_report),
+                           operator=OPERATOR, activate=columns is None)
+        report(steps[index], 100, 100)
+
+    train_many = getattr(toolkit.train_model, "train_many", None)
+    if train_many is not None:
+        from controllers.training.parallel import TrainJob
+
+        jobs = [TrainJob(kind, columns, BOOTSTRAP_SEED, TRAINING_PRESET)
+                for kind, columns in missing]
+        outcomes = train_many(dataset, jobs, on_progress, return_exceptions=True)
+    else:
+        outcomes = ((index, _train_one(toolkit, dataset, kind, columns, index, on_progress))
+                    for index, (kind, columns) in enumerate(missing))
+    for index, outcome in outcomes:
+        if isinstance(outcome, (ConfigError, DatasetError)):
+            kind, columns = missing[index]
+            log.error("no default %s model on %s: %s", kind,
+                      ", ".join(columns or dataset.state_columns), outcome)
+        elif isinstance(outcome, Exception):
+            raise outcome
+        else:
+            register(index, *outcome)
+
+
+def _train_one(toolkit: Any, dataset: Dataset, kind: str, columns: tuple[str, ...] | None,
+               index: int, on_progress: Callable[[int, Any], None]) -> Any:
+    """(model, report) of one serial training, or the ConfigError/DatasetError it raised."""
+    try:
+        return toolkit.train_model(kind, dataset, preset=TRAINING_PRESET, seed=BOOTSTRAP_SEED,
+                                   state_columns=columns,
+                                   progress=lambda update: on_progress(index, update))
+    except (ConfigError, DatasetError) as e:
+        return e

@@ -65,6 +65,9 @@ class Settings(BaseSettings):
     bootstrap: BootstrapPreset = Field(
         "paper", description="first start: collect + train the defaults (paper|small|off)"
     )
+    training_device: Literal["auto", "cpu", "cuda"] = Field(
+        "auto", description="where NINK and LINK train: auto takes CUDA when torch sees it"
+    )
     trial_steps: int = Field(20, ge=1, le=400, description="default plan length per trial")
     max_queued_jobs: int = Field(16, ge=1, le=1000)
     stream_interval_s: float = Field(0.5, gt=0.0, le=10.0, description="SSE state period")

@@ -15,6 +15,7 @@ from server.commands.collect import rig_config_from_args
 
 def register(parser: argparse.ArgumentParser) -> None:
     from controllers.control import METHODS
+    from controllers.training.device import DEVICE_CHOICES
 
     parser.add_argument("which", choices=("exp1", "exp2"), help="Exp 1 (Table I) or Exp 2 "
                         "(Table II)")
@@ -23,6 +24,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", default=None,
                         help=f"comma-separated methods (default {','.join(METHODS)})")
     parser.add_argument("--preset", default="fast", help="training preset for NINK and LINK")
+    parser.add_argument("--device", choices=DEVICE_CHOICES, default="auto",
+                        help="where NINK and LINK train: auto takes CUDA when torch sees it")
     parser.add_argument("--out", type=Path, default=None, help="report folder "
                         "(default data/experiments/<exp>)")
     parser.add_argument("--seed", type=int, default=0, help="seed of targets, starts, training")
@@ -61,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
         controllers = {}
         for method in methods:
             model, report = train_model(METHOD_KINDS[method], dataset, preset=args.preset,
-                                        seed=args.seed, state_columns=columns)
+                                        seed=args.seed, state_columns=columns,
+                                        device=args.device)
             print(f"trained {method} ({METHOD_KINDS[method]}) in {report.wall_time_s:.1f} s")
             controllers[method] = build_controller(method, model, session.limits,
                                                    session.config.control_period_s)

@@ -7,19 +7,21 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from controllers.models.artifact import save_model
 from controllers.models.neural import KoopmanNet
 from controllers.training import neural as neural_module
-from controllers.training import resolve_config, train_model
+from controllers.training import train_model
 from controllers.training.device import resolve_device
 from controllers.training.loss import WindowBatch, r_step_terms
 from controllers.training.neural import budget_rounds
+from controllers.training.parallel import TrainJob, train_jobs
 from controllers.training.synthetic import simulate_catheter
 from hardware.dataset import Dataset
-from hardware.errors import ConfigError
+from hardware.errors import ConfigError, DatasetError
 
 
 @pytest.fixture
@@ -122,3 +124,42 @@ def test_training_and_export_on_another_device() -> None:
                             timeout=600, cwd=Path(__file__).parents[2])
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
     assert "training and export on fakegpu:0 match the CPU" in result.stdout
+
+
+def test_parallel_training_gives_the_serial_weights() -> None:
+    data = simulate_catheter(n_trials=3, n_samples=120, seed=0)
+    short = {"max_updates": 6, "validations": 3, "horizon": 5}
+    jobs = [TrainJob("ssm"), TrainJob("nink", seed=1, overrides=short),
+            TrainJob("link", ("x_mm", "y_mm"), seed=2, overrides=short),
+            TrainJob("pcc", ("x_mm", "p1_cmd_kpa"))]  # PCC predicts poses only: it fails
+    serial = dict(train_jobs(data, jobs, processes=1, return_exceptions=True))
+    seen: list[tuple[int, int]] = []
+    parallel = dict(train_jobs(data, jobs, processes=2, return_exceptions=True,
+                               progress=lambda index, p: seen.append((index, p.epoch))))
+    assert sorted(parallel) == [0, 1, 2, 3]
+    for index in (1, 2):
+        (a, report_a), (b, report_b) = serial[index], parallel[index]
+        state_a, state_b = a.net.state_dict(), b.net.state_dict()
+        assert all(torch.equal(state_a[k], state_b[k]) for k in state_a), jobs[index]
+        assert report_a.history == report_b.history and report_b.updates == 6
+    assert np.array_equal(serial[0][0].A, parallel[0][0].A)
+    assert b.state_columns_ == ("x_mm", "y_mm")
+    assert sorted(seen) == [(i, r) for i in (1, 2) for r in range(3)]
+    for outcome in (serial[3], parallel[3]):
+        assert isinstance(outcome, DatasetError) and "predicts" in str(outcome)
+    with pytest.raises(DatasetError, match="predicts"):
+        list(train_jobs(data, jobs[3:], processes=1))
+
+
+def test_catheter_train_all_kinds_in_parallel(tmp_path, capsys) -> None:
+    from server.cli import main
+
+    data = simulate_catheter(n_trials=3, n_samples=120, seed=2).save(tmp_path / "ds")
+    assert main(["train", "--dataset", str(data), "--kind", "all", "--jobs", "2",
+                 "--max-updates", "4", "--horizon", "5", "--device", "cpu",
+                 "--out", str(tmp_path / "models")]) == 0
+    out = capsys.readouterr().out
+    for kind in ("nink", "link", "mbkm", "ssm", "pcc"):
+        manifest = json.loads((tmp_path / "models" / kind / "manifest.json").read_text())
+        assert manifest["training"]["device"] == "cpu" and f"{kind}: " in out
+    assert "nink: " in out and "4 updates" in out

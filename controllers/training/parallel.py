@@ -1,0 +1,153 @@
+"""Independent models trained side by side, one worker process per core.
+
+Each job is one ``train_model`` call in a worker process started with ``spawn`` (a fresh
+interpreter: no threads or locks inherited from a server). Training uses one torch thread
+in a worker as it does in serial (``TrainConfig.torch_threads``), so a job gives the same
+weights in parallel as in serial (tested). The jobs start longest first (neural models
+before the closed-form fits), so that the short ones fill in at the end. Progress comes back
+through a queue and reaches the caller's callback in the calling process, with the job's
+index.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import queue
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any
+
+from controllers.training.api import TrainReport, train_model
+from controllers.training.neural import TrainProgress
+from hardware.dataset import Dataset
+
+JobProgress = Callable[[int, TrainProgress], None]
+"""progress(job index, TrainProgress) for the job at that index of the list."""
+
+_START_ORDER = {"nink": 0, "link": 1, "pcc": 2, "mbkm": 3, "ssm": 4}
+_POLL_S = 0.1
+_progress_queue: Any = None  # the worker's end of the progress queue
+
+
+@dataclass(frozen=True)
+class TrainJob:
+    """One ``train_model`` call: kind, states (None: the dataset's), seed, preset, overrides."""
+
+    kind: str
+    state_columns: tuple[str, ...] | None = None
+    seed: int = 0
+    preset: str = "fast"
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+
+def available_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+Outcome = tuple[Any, TrainReport] | Exception
+"""(model, report), or with ``return_exceptions`` the exception a job raised."""
+
+
+def train_jobs(dataset: Dataset, jobs: Sequence[TrainJob], processes: int | None = None,
+               device: str = "cpu", progress: JobProgress | None = None,
+               return_exceptions: bool = False) -> Iterator[tuple[int, Outcome]]:
+    """Train every job on `dataset`; yields (job index, (model, report)) as each finishes.
+
+    ``processes`` None: one per available core, at most one per job; 1 trains the jobs in
+    this process, in order. A job that raises stops the rest, unless ``return_exceptions``:
+    then its exception is yielded in place of its (model, report).
+    """
+    processes = min(processes or available_cores(), len(jobs))
+    if processes <= 1:
+        for index, job in enumerate(jobs):
+            try:
+                yield index, _train(dataset, job, device, _callback(progress, index))
+            except Exception as e:
+                if not return_exceptions:
+                    raise
+                yield index, e
+        return
+    context = multiprocessing.get_context("spawn")
+    events = context.Queue()
+    order = sorted(range(len(jobs)), key=lambda i: _START_ORDER.get(jobs[i].kind, 0))
+    with ProcessPoolExecutor(processes, mp_context=context, initializer=_init_worker,
+                             initargs=(events,)) as pool:
+        pending: dict[Future, int] = {pool.submit(_run_in_worker, i, dataset, jobs[i], device): i
+                                      for i in order}
+        try:
+            while pending:
+                done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                _forward(events, progress)
+                for future in done:
+                    index = pending.pop(future)
+                    error = future.exception()
+                    if error is not None and not return_exceptions:
+                        raise error
+                    yield index, error if error is not None else future.result()
+        finally:
+            for future in pending:
+                future.cancel()
+    _forward(events, progress)
+
+
+def _train(dataset: Dataset, job: TrainJob, device: str,
+           progress: Callable[[TrainProgress], None] | None) -> tuple[Any, TrainReport]:
+    return train_model(job.kind, dataset, preset=job.preset, seed=job.seed,
+                       state_columns=job.state_columns, progress=progress, device=device,
+                       **job.overrides)
+
+
+def _callback(progress: JobProgress | None,
+              index: int) -> Callable[[TrainProgress], None] | None:
+    if progress is None:
+        return None
+    return lambda update: progress(index, update)
+
+
+def _init_worker(events: Any) -> None:
+    global _progress_queue
+    _progress_queue = events
+
+
+def _run_in_worker(index: int, dataset: Dataset, job: TrainJob,
+                   device: str) -> tuple[Any, TrainReport]:
+    return _train(dataset, job, device, lambda update: _progress_queue.put((index, update)))
+
+
+def _forward(events: Any, progress: JobProgress | None) -> None:
+    """Hand the workers' progress reports so far to `progress`, in the calling process."""
+    while True:
+        try:
+            index, update = events.get_nowait()
+        except queue.Empty:
+            return
+        if progress is not None:
+            progress(index, update)
+
+
+@dataclass(frozen=True)
+class Trainer:
+    """``train_model`` on one device, which can also train many models at once.
+
+    The console's toolkit trains with one (its device is the ``training_device`` setting):
+    called like ``train_model``, it trains one model; ``train_many`` trains independent jobs
+    in parallel processes (the first start's default models).
+    """
+
+    device: str = "cpu"
+    processes: int | None = None
+
+    def __call__(self, kind: str, dataset: Dataset, **kwargs: Any) -> tuple[Any, TrainReport]:
+        return train_model(kind, dataset, device=self.device, **kwargs)
+
+    def train_many(self, dataset: Dataset, jobs: Sequence[TrainJob],
+                   progress: JobProgress | None = None,
+                   return_exceptions: bool = False) -> Iterator[tuple[int, Outcome]]:
+        return train_jobs(dataset, jobs, self.processes, self.device, progress,
+                          return_exceptions)
