@@ -1,15 +1,25 @@
-"""Wall time and held-out error of NINK trained with the ``paper`` and the ``fast`` preset.
+"""Cost and held-out error of NINK under training presets compared in one run.
 
-Data: the collected dataset at data/datasets/default when it exists; else a fresh
-collection on the simulated bench when it is installed (hardware.plant); else the
-synthetic catheter of controllers.training.synthetic with the paper's trial sizes,
-labelled SYNTHETIC in the output. Both presets train on the same trials and are scored on
-the same held-out last trial (R-step RMSE, R = 20).
-Goals: fast <= 30 s, paper <= 120 s, fast's held-out error no worse than paper's.
+Presets: ``fast`` (the preset: a budget in optimiser updates), ``fast-epochs`` (the fast
+recipe with its earlier epoch budget, 60 epochs, every validation window scored: its cost
+grows with the dataset) and ``paper`` (the paper's schedule, in epochs). Each trains NINK on
+the same trials and is scored on the same held-out last trial, R-step (R = 20) and whole-trial
+rollout RMSE; with several seeds the comparison uses the mean RMSE over them. The baseline
+(the first preset named) is measured in the same run: the ratios are of the summed wall and
+CPU times.
 
-One training seed (0) by default. The error of one seed moves by several per cent from seed
-to seed (docs/models.md), so `python -m benchmarks.bench_training --seeds 0 1 2` trains both
-presets once per seed and compares the mean RMSE; the ratio is that of the summed wall times.
+Data: ``--dataset DIR`` (any dataset folder: a large collection, an imported CSV); without
+it the collected dataset at data/datasets/default when it exists, else a fresh collection
+on the default simulated bench (seed 0), else the synthetic catheter of
+controllers.training.synthetic with the paper's trial sizes, labelled SYNTHETIC.
+
+    python -m benchmarks.bench_training                       # fast against paper, seed 0
+    python -m benchmarks.bench_training --presets fast-epochs fast --seeds 0 1 2 \\
+        --dataset /tmp/sim45k                                 # 45,000 samples (docs/models.md)
+
+Goals: on the default dataset fast <= 30 s, its error no worse than paper's (missed, see
+docs/models.md); on a 45,000-sample dataset fast <= 60 s, its error no worse than
+fast-epochs' in both regimes.
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ import importlib.util
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,10 +39,19 @@ from hardware.dataset import Dataset
 
 DEFAULT_DATASET = Path("data/datasets/default")
 PAPER_TRIALS = (500, 500, 500, 500, 586)
+PRESETS: dict[str, tuple[str, dict[str, Any]]] = {
+    "fast": ("fast", {}),
+    "fast-epochs": ("fast", {"max_epochs": 60, "validation_windows": None}),
+    "paper": ("paper", {}),
+}
+REGIMES = ("r_step", "open_loop")
 
 
-def load_dataset() -> tuple[Dataset, str]:
-    """The best dataset available, with a label saying what it is."""
+def load_dataset(folder: Path | None = None) -> tuple[Dataset, str]:
+    """The dataset asked for, or the best one available, with a label saying what it is."""
+    if folder is not None:
+        data = Dataset.load(folder)
+        return data, f"{folder} ({data.manifest.get('source', 'collected')})"
     if (DEFAULT_DATASET / "manifest.json").is_file():
         return Dataset.load(DEFAULT_DATASET), f"collected dataset {DEFAULT_DATASET}"
     if importlib.util.find_spec("hardware.plant") is not None:
@@ -46,37 +66,53 @@ def load_dataset() -> tuple[Dataset, str]:
 
 
 def _rmse_text(rmse: dict[str, float]) -> str:
-    return ", ".join(f"{s} {v:.3f}" for s, v in rmse.items())
+    return " / ".join(f"{v:.3f}" for v in rmse.values())
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").partition("\n")[0])
+    parser.add_argument("--presets", nargs="+", choices=list(PRESETS), default=["fast", "paper"],
+                        help="the first is the baseline of the ratios")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0],
                         help="training seeds; the comparison uses the mean RMSE over them")
-    seeds = parser.parse_args(argv or []).seeds
-    dataset, label = load_dataset()
+    parser.add_argument("--dataset", type=Path, default=None, help="dataset folder")
+    args = parser.parse_args(argv or [])
+    dataset, label = load_dataset(args.dataset)
     print(f"data: {label}; {dataset.n_samples} samples in {len(dataset.trial_ids())} trials")
+    print("RMSE x / y / theta (mm, mm, deg) on the held-out trial")
     walls: dict[str, float] = {}
-    means: dict[str, dict[str, float]] = {}
-    for preset in ("fast", "paper"):
-        walls[preset], per_seed = 0.0, []
-        for seed in seeds:
-            started = time.perf_counter()
-            _, report = train_model("nink", dataset, preset=preset, seed=seed)
+    cpus: dict[str, float] = {}
+    means: dict[str, dict[str, dict[str, float]]] = {}
+    for name in args.presets:
+        preset, overrides = PRESETS[name]
+        walls[name], cpus[name], per_seed = 0.0, 0.0, []
+        for seed in args.seeds:
+            started, cpu_started = time.perf_counter(), time.process_time()
+            _, report = train_model("nink", dataset, preset=preset, seed=seed, **overrides)
             wall = time.perf_counter() - started
-            walls[preset] += wall
-            per_seed.append(report.held_out_rmse())
-            print(f"{preset:>5} seed {seed}: {wall:6.1f} s wall ({len(report.history)} epochs), "
-                  f"held-out trial {report.held_out_trials} R-step RMSE "
-                  + _rmse_text(per_seed[-1]), flush=True)
-        means[preset] = {s: float(np.mean([r[s] for r in per_seed])) for s in per_seed[0]}
-        if len(seeds) > 1:
-            print(f"{preset:>5} mean of {len(seeds)} seeds: {_rmse_text(means[preset])}")
-    summed = " (summed over the seeds)" if len(seeds) > 1 else ""
-    print(f"ratio paper / fast wall time{summed}: {walls['paper'] / walls['fast']:.1f}x")
-    worse = [s for s in means["fast"] if means["fast"][s] > means["paper"][s]]
-    print("fast held-out RMSE no worse than paper on every state" if not worse
-          else f"fast is worse than paper on {worse}")
+            cpu = time.process_time() - cpu_started
+            walls[name] += wall
+            cpus[name] += cpu
+            per_seed.append({r: report.held_out_rmse(r) for r in REGIMES})
+            print(f"{name:>11} seed {seed}: {wall:6.1f} s wall, {cpu:6.1f} s CPU, "
+                  f"{report.updates} updates ({len(report.history)} rounds); R-step "
+                  f"{_rmse_text(per_seed[-1]['r_step'])}, open loop "
+                  f"{_rmse_text(per_seed[-1]['open_loop'])}", flush=True)
+        means[name] = {r: {s: float(np.mean([p[r][s] for p in per_seed]))
+                           for s in per_seed[0][r]} for r in REGIMES}
+        if len(args.seeds) > 1:
+            print(f"{name:>11} mean of {len(args.seeds)} seeds: R-step "
+                  f"{_rmse_text(means[name]['r_step'])}, open loop "
+                  f"{_rmse_text(means[name]['open_loop'])}")
+    base = args.presets[0]
+    summed = " (summed over the seeds)" if len(args.seeds) > 1 else ""
+    for name in args.presets[1:]:
+        print(f"{name} / {base}{summed}: wall {walls[name] / walls[base]:.2f}x, "
+              f"CPU {cpus[name] / cpus[base]:.2f}x")
+        worse = [f"{r} {s}" for r in REGIMES for s in means[name][r]
+                 if means[name][r][s] > means[base][r][s]]
+        print(f"{name} held-out RMSE no worse than {base} in every state and regime"
+              if not worse else f"{name} is worse than {base} in {', '.join(worse)}")
 
 
 if __name__ == "__main__":

@@ -41,6 +41,10 @@ class TrainConfig(BaseModel):
     validations: int = Field(60, ge=1, description="with max_updates: how often the "
                              "validation trial is scored over the budget (patience counts "
                              "these scorings)")
+    validation_windows: int | None = Field(
+        None, ge=1, description="score at most this many of the validation trials' R-step "
+        "windows, evenly spaced (neighbours overlap in all but one sample), so that a "
+        "scoring costs the same on any dataset; None scores them all")
     decoder_epochs: int = Field(0, ge=0, description="decoder-only phase on the frozen lifting")
     horizon: int = Field(DEFAULT_HORIZON, ge=1, description="R of the R-step loss")
     schedule: Literal["paper", "joint"] = "paper"

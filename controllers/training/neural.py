@@ -251,8 +251,9 @@ def _train(
                                train.input_columns, generator=generator, dtype=dtype)
     net = model.net.to(device)
     data = _Windows(train, config.horizon, state_scaler, input_scaler, dtype)
-    val_batch = (_Windows(val, config.horizon, state_scaler, input_scaler, dtype).batch(
-        device=device) if val is not None else None)
+    val_batch = (_validation_batch(_Windows(val, config.horizon, state_scaler, input_scaler,
+                                            dtype), config.validation_windows, device)
+                 if val is not None else None)
     history: list[dict[str, float | str | None]] = []
     updates_run = 0
 
@@ -369,6 +370,14 @@ def _train(
     model.sync_from_net()
     model.tilde_bounds = _tilde_box(model, train)
     return NeuralFit(model, history, best_epoch, updates_run)
+
+
+def _validation_batch(windows: _Windows, at_most: int | None,
+                      device: torch.device) -> WindowBatch:
+    """All the validation windows, or `at_most` of them evenly spaced."""
+    if at_most is None or at_most >= len(windows):
+        return windows.batch(device=device)
+    return windows.batch(torch.linspace(0, len(windows) - 1, at_most).round().long(), device)
 
 
 def _round_name(max_updates: int | None) -> str:

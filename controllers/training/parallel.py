@@ -3,10 +3,12 @@
 Each job is one ``train_model`` call in a worker process started with ``spawn`` (a fresh
 interpreter: no threads or locks inherited from a server). Training uses one torch thread
 in a worker as it does in serial (``TrainConfig.torch_threads``), so a job gives the same
-weights in parallel as in serial (tested). The jobs start longest first (neural models
-before the closed-form fits), so that the short ones fill in at the end. Progress comes back
-through a queue and reaches the caller's callback in the calling process, with the job's
-index.
+weights in parallel as in serial (tested); the workers' BLAS (numpy, scipy) runs one
+thread too: two processes with two BLAS threads each on two cores made the PCC fit's small
+matrix products up to 100x slower (measured under load). The jobs start longest first
+(neural models before the closed-form fits), so that the short ones fill in at the end.
+Progress comes back through a queue and reaches the caller's callback in the calling
+process, with the job's index.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import os
 import queue
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,6 +30,7 @@ JobProgress = Callable[[int, TrainProgress], None]
 """progress(job index, TrainProgress) for the job at that index of the list."""
 
 _START_ORDER = {"nink": 0, "link": 1, "pcc": 2, "mbkm": 3, "ssm": 4}
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 _POLL_S = 0.1
 _progress_queue: Any = None  # the worker's end of the progress queue
 
@@ -78,8 +82,9 @@ def train_jobs(dataset: Dataset, jobs: Sequence[TrainJob], processes: int | None
     order = sorted(range(len(jobs)), key=lambda i: _START_ORDER.get(jobs[i].kind, 0))
     with ProcessPoolExecutor(processes, mp_context=context, initializer=_init_worker,
                              initargs=(events,)) as pool:
-        pending: dict[Future, int] = {pool.submit(_run_in_worker, i, dataset, jobs[i], device): i
-                                      for i in order}
+        with _one_thread_in_new_processes():  # the workers start at their first jobs
+            pending: dict[Future, int] = {
+                pool.submit(_run_in_worker, i, dataset, jobs[i], device): i for i in order}
         try:
             while pending:
                 done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
@@ -94,6 +99,23 @@ def train_jobs(dataset: Dataset, jobs: Sequence[TrainJob], processes: int | None
             for future in pending:
                 future.cancel()
     _forward(events, progress)
+
+
+@contextmanager
+def _one_thread_in_new_processes() -> Iterator[None]:
+    """Processes started inside the block run one BLAS/OpenMP thread, unless the caller's
+    environment says otherwise; this process's environment is restored afterwards."""
+    saved = {name: os.environ.get(name) for name in _THREAD_VARIABLES}
+    for name in _THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def _train(dataset: Dataset, job: TrainJob, device: str,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -163,3 +164,13 @@ def test_catheter_train_all_kinds_in_parallel(tmp_path, capsys) -> None:
         manifest = json.loads((tmp_path / "models" / kind / "manifest.json").read_text())
         assert manifest["training"]["device"] == "cpu" and f"{kind}: " in out
     assert "nink: " in out and "4 updates" in out
+
+
+def test_worker_processes_start_with_one_blas_thread(monkeypatch: pytest.MonkeyPatch) -> None:
+    from controllers.training.parallel import _one_thread_in_new_processes
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    with _one_thread_in_new_processes():
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "1" and os.environ["OMP_NUM_THREADS"] == "3"
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"
