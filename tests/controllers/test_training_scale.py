@@ -15,7 +15,7 @@ import torch
 from controllers.models.artifact import save_model
 from controllers.models.neural import KoopmanNet
 from controllers.training import neural as neural_module
-from controllers.training import train_model
+from controllers.training import resolve_config, train_model
 from controllers.training.device import resolve_device
 from controllers.training.loss import WindowBatch, r_step_terms
 from controllers.training.neural import budget_rounds
@@ -73,6 +73,13 @@ def test_the_budget_caps_the_updates_whatever_the_dataset_size(count_updates) ->
         train_model("link", dataset, preset="fast", max_epochs=1, horizon=5, batch_size=32)
         counts.append(len(count_updates))
     assert counts[1] > 10 * counts[0]
+
+
+def test_the_fast_preset_is_a_budget_and_max_epochs_asks_for_epochs() -> None:
+    assert resolve_config("fast").max_updates is not None
+    assert resolve_config("fast", max_epochs=60).max_updates is None
+    assert resolve_config("fast", max_epochs=60, max_updates=5).max_updates == 5
+    assert resolve_config("paper").max_updates is None
 
 
 def test_the_device_is_recorded_in_the_manifest(pose_dataset: Dataset, tmp_path) -> None:
