@@ -37,7 +37,7 @@ def first_start(data_dir: Path, processes: int | None) -> tuple[float, float, in
 
     app = create_app(settings, toolkit=Toolkit(train_model=Trainer("cpu", processes)),
                      bootstrap_progress=progress)
-    with TestClient(app) as client:
+    with TestClient(app, base_url="http://127.0.0.1") as client:  # the Host it answers
         ready = time.perf_counter() - started
         models = len(client.get("/api/v1/models").json())
     return ready, collected[0] if collected else float("nan"), models

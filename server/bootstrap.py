@@ -1,7 +1,8 @@
 """First start on the simulator: collect the default dataset and train the default models.
 
-Everything is cached under the data directory (``datasets/default``, ``models/default-<kind>``)
-and recorded in the store, so a later start finds the rows and returns at once; a store that
+Everything is cached under the artifact folder (``datasets/default``, ``models/default-<kind>``;
+on a store several rigs share, ``<rig_id>-default`` and so on) and recorded in the store, so
+a later start finds this rig's rows and returns at once; a store that
 was deleted is rebuilt from the cached folders without collecting or training again. The
 preset ``paper`` uses the paper's protocol (2,586 samples), ``small`` a short one (a quick
 first look); ``off`` skips it. Both train with the ``fast`` preset: about 8x quicker than
@@ -31,9 +32,9 @@ from hardware.dataset import MANIFEST_NAME, Dataset
 from hardware.errors import ConfigError, DatasetError
 from hardware.session import RigSession
 from server.db.tables import DatasetRow
+from server.jobs import training_fraction
 from server.registry import ModelRegistry, to_json
 from server.settings import Settings
-from server.worker import training_fraction
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +65,8 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
     missing: list[tuple[str, tuple[str, ...] | None]] = []
     for columns in (full, *(c for c in needed if c != full)):
         for kind in DEFAULT_KINDS:
-            if any(tuple(m.state_columns) == columns for m in registry.list_models(kind)):
+            if any(tuple(m.state_columns) == columns
+                   for m in registry.list_models(kind, rig=registry.rig_id)):
                 continue
             state_columns = None if columns == full else columns
             if not _register_cached(kind, state_columns, dataset_row, registry, toolkit):
@@ -82,33 +84,34 @@ def states_suffix(state_columns: tuple[str, ...] | None) -> str:
 
 def _default_dataset(settings: Settings, session: RigSession, registry: ModelRegistry,
                      toolkit: Any, report: BootstrapProgress) -> DatasetRow:
-    rows = registry.list_datasets()
+    rows = registry.list_datasets(rig=registry.rig_id)
     if rows:
         return rows[0]
-    folder = registry.datasets_dir / DEFAULT_DATASET
+    name = registry.rig_scoped_name(DEFAULT_DATASET)
+    folder = registry.datasets_dir / name
     if (folder / MANIFEST_NAME).is_file():
         log.info("registering the cached dataset %s", folder)
         dataset = Dataset.load(folder)
-        return registry.add_dataset(dataset, DEFAULT_DATASET, "bootstrap", OPERATOR,
-                                    folder=folder)
+        return registry.add_dataset(dataset, name, "bootstrap", OPERATOR, folder=folder)
     protocol = toolkit.collection_protocol(trial_sizes=PROTOCOL_SIZES[settings.bootstrap])
     log.info("first start: collecting the default dataset (%d samples)", protocol.n_samples)
     with session.claim("console bootstrap"):
         dataset = toolkit.collect_dataset(
             session, protocol, seed=BOOTSTRAP_SEED,
             progress=lambda done, total: report("collect", done, total))
-    return registry.add_dataset(dataset, DEFAULT_DATASET, "bootstrap", OPERATOR)
+    return registry.add_dataset(dataset, name, "bootstrap", OPERATOR)
 
 
-def _model_name(kind: str, state_columns: tuple[str, ...] | None) -> str:
-    return f"default-{kind}{states_suffix(state_columns)}"
+def _model_name(registry: ModelRegistry, kind: str,
+                state_columns: tuple[str, ...] | None) -> str:
+    return registry.rig_scoped_name(f"default-{kind}{states_suffix(state_columns)}")
 
 
 def _register_cached(kind: str, state_columns: tuple[str, ...] | None, dataset_row: DatasetRow,
                      registry: ModelRegistry, toolkit: Any) -> bool:
     """Register the cached folder of a default model, if there is one; only the full-state
     one is active."""
-    name = _model_name(kind, state_columns)
+    name = _model_name(registry, kind, state_columns)
     folder = registry.models_dir / name
     if not folder.is_dir():
         return False
@@ -125,7 +128,7 @@ def _train_defaults(missing: list[tuple[str, tuple[str, ...] | None]], dataset_r
                     registry: ModelRegistry, toolkit: Any, report: BootstrapProgress) -> None:
     """Train the missing default models, in parallel where the toolkit can, and register
     each as it finishes."""
-    dataset = Dataset.load(dataset_row.path)
+    dataset = Dataset.load(registry.artifact_path(dataset_row))
     steps = [f"train {kind}{states_suffix(columns)}" for kind, columns in missing]
     log.info("first start: training %s (preset %s)", ", ".join(s[6:] for s in steps),
              TRAINING_PRESET)
@@ -135,7 +138,7 @@ def _train_defaults(missing: list[tuple[str, tuple[str, ...] | None]], dataset_r
 
     def register(index: int, model: Any, train_report: Any) -> None:
         kind, columns = missing[index]
-        registry.add_model(model, name=_model_name(kind, columns), kind=kind,
+        registry.add_model(model, name=_model_name(registry, kind, columns), kind=kind,
                            dataset_id=dataset_row.id, preset=TRAINING_PRESET,
                            seed=BOOTSTRAP_SEED, metrics=to_json(train_report),
                            operator=OPERATOR, activate=columns is None)

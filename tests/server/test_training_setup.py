@@ -7,7 +7,7 @@ import dataclasses
 
 import pytest
 from fastapi.testclient import TestClient
-from server_fakes import FakeSession, FakeToolkit, make_settings
+from server_fakes import LOCAL_URL, FakeSession, FakeToolkit, make_settings
 from test_bootstrap import EXPERIMENTS, KINDS
 
 from hardware.errors import DatasetError
@@ -59,7 +59,7 @@ def test_the_first_start_trains_its_models_in_one_batch(tmp_path) -> None:
                      toolkit=toolkit,
                      bootstrap_progress=lambda step, done, total: steps.append((step, done,
                                                                                total)))
-    with TestClient(app) as client:
+    with TestClient(app, base_url=LOCAL_URL) as client:
         names = sorted(m["name"] for m in client.get(f"{API}/models").json())
     assert len(many.batches) == 1 and len(many.batches[0]) == 10
     assert names == sorted([f"default-{k}" for k in KINDS]
