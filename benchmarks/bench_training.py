@@ -79,28 +79,29 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv or [])
     dataset, label = load_dataset(args.dataset)
     print(f"data: {label}; {dataset.n_samples} samples in {len(dataset.trial_ids())} trials")
-    print("RMSE x / y / theta (mm, mm, deg) on the held-out trial")
-    walls: dict[str, float] = {}
-    cpus: dict[str, float] = {}
-    means: dict[str, dict[str, dict[str, float]]] = {}
-    for name in args.presets:
-        preset, overrides = PRESETS[name]
-        walls[name], cpus[name], per_seed = 0.0, 0.0, []
-        for seed in args.seeds:
+    print(f"RMSE {' / '.join(dataset.state_columns)} on the held-out trial")
+    walls = dict.fromkeys(args.presets, 0.0)
+    cpus = dict.fromkeys(args.presets, 0.0)
+    per_seed: dict[str, list[dict[str, dict[str, float]]]] = {n: [] for n in args.presets}
+    # Seed by seed, every preset: a run cut short still compares the presets on its seeds.
+    for seed in args.seeds:
+        for name in args.presets:
+            preset, overrides = PRESETS[name]
             started, cpu_started = time.perf_counter(), time.process_time()
             _, report = train_model("nink", dataset, preset=preset, seed=seed, **overrides)
             wall = time.perf_counter() - started
             cpu = time.process_time() - cpu_started
             walls[name] += wall
             cpus[name] += cpu
-            per_seed.append({r: report.held_out_rmse(r) for r in REGIMES})
+            per_seed[name].append({r: report.held_out_rmse(r) for r in REGIMES})
             print(f"{name:>11} seed {seed}: {wall:6.1f} s wall, {cpu:6.1f} s CPU, "
                   f"{report.updates} updates ({len(report.history)} rounds); R-step "
-                  f"{_rmse_text(per_seed[-1]['r_step'])}, open loop "
-                  f"{_rmse_text(per_seed[-1]['open_loop'])}", flush=True)
-        means[name] = {r: {s: float(np.mean([p[r][s] for p in per_seed]))
-                           for s in per_seed[0][r]} for r in REGIMES}
-        if len(args.seeds) > 1:
+                  f"{_rmse_text(per_seed[name][-1]['r_step'])}, open loop "
+                  f"{_rmse_text(per_seed[name][-1]['open_loop'])}", flush=True)
+    means = {name: {r: {s: float(np.mean([p[r][s] for p in runs])) for s in runs[0][r]}
+                    for r in REGIMES} for name, runs in per_seed.items()}
+    if len(args.seeds) > 1:
+        for name in args.presets:
             print(f"{name:>11} mean of {len(args.seeds)} seeds: R-step "
                   f"{_rmse_text(means[name]['r_step'])}, open loop "
                   f"{_rmse_text(means[name]['open_loop'])}")
@@ -109,8 +110,11 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.presets[1:]:
         print(f"{name} / {base}{summed}: wall {walls[name] / walls[base]:.2f}x, "
               f"CPU {cpus[name] / cpus[base]:.2f}x")
-        worse = [f"{r} {s}" for r in REGIMES for s in means[name][r]
-                 if means[name][r][s] > means[base][r][s]]
+        change = {f"{r} {s}": means[name][r][s] / means[base][r][s] - 1.0
+                  for r in REGIMES for s in means[name][r]}
+        print(f"{name} against {base}, mean held-out RMSE: "
+              + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in change.items()))
+        worse = [k for k, v in change.items() if v > 0]
         print(f"{name} held-out RMSE no worse than {base} in every state and regime"
               if not worse else f"{name} is worse than {base} in {', '.join(worse)}")
 
