@@ -48,14 +48,15 @@ def main(argv: list[str] | None = None) -> None:
     train, test = dataset.split_by_trial()
     print(f"data: {label}; {train.n_samples} training samples, {dataset.n_input} inputs, "
           f"states {', '.join(dataset.state_columns)}")
-    results = {"subsample search + refinement": _fit(train, test, pcc.SEARCH_PAIRS),
-               "search on every pair (before)": _fit(train, test, sys.maxsize)}
-    for name, (wall, cpu, rmse) in results.items():
+    results = {}
+    for name, pairs in (("subsample search + refinement", pcc.SEARCH_PAIRS),
+                        ("search on every pair (before)", sys.maxsize)):
+        wall, cpu, rmse = results[name] = _fit(train, test, pairs)
         print(f"  {name}: {wall:.1f} s wall, {cpu:.1f} s CPU; held-out R-step "
-              f"{_text(rmse['r_step'])}, open loop {_text(rmse['open_loop'])}")
-    (new_wall, _, new), (old_wall, _, old) = results.values()
-    print(f"ratio before / now: {old_wall / new_wall:.1f}x wall (goal: now <= 10 s at 45,000 "
-          "samples)")
+              f"{_text(rmse['r_step'])}, open loop {_text(rmse['open_loop'])}", flush=True)
+    (new_wall, new_cpu, new), (old_wall, old_cpu, old) = results.values()
+    print(f"ratio before / now: {old_wall / new_wall:.1f}x wall, {old_cpu / new_cpu:.1f}x CPU "
+          "(goal: now <= 10 s at 45,000 samples)")
     worst = max(new[r][s] / old[r][s] - 1.0 for r in new for s in new[r])
     print(f"held-out RMSE now against before: at most {100 * worst:+.2f} %")
 
