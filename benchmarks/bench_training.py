@@ -15,11 +15,20 @@ controllers.training.synthetic with the paper's trial sizes, labelled SYNTHETIC.
 
     python -m benchmarks.bench_training                       # fast against paper, seed 0
     python -m benchmarks.bench_training --presets fast-epochs fast --seeds 0 1 2 \\
-        --dataset /tmp/sim45k                                 # 45,000 samples (docs/models.md)
+        --dataset DIR                                         # one of the datasets below
 
-Goals: on the default dataset fast <= 30 s, its error no worse than paper's (missed, see
-docs/models.md); on a 45,000-sample dataset fast <= 60 s, its error no worse than
-fast-epochs' in both regimes.
+The datasets of docs/models.md "Training at scale":
+
+    catheter collect --seed 0 --out /tmp/tr/default           # the default, 2,586 samples
+    catheter collect --seed 0 --out /tmp/tr/sim45k \\
+        --trials $(python -c "print(','.join(['2660'] * 17))")  # 45,220 simulated samples
+    python -m benchmarks.hysteresis_arm_csv --csv /tmp/tr/arm.csv \\
+        --dataset /tmp/tr/arm                                 # 45,248 samples, 3 inputs, CSV
+
+Goals: on the default dataset fast's error no worse than fast-epochs' (today's preset before
+the budget) and, against paper, fast <= 30 s at paper's error (missed, see docs/models.md);
+on a 45,000-sample dataset fast <= 60 s, its error no worse than fast-epochs' in both
+regimes over 3 seeds.
 """
 
 from __future__ import annotations
