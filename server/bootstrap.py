@@ -5,10 +5,11 @@ on a store several rigs share, ``<rig_id>-default`` and so on) and recorded in t
 a later start finds this rig's rows and returns at once; a store that
 was deleted is rebuilt from the cached folders without collecting or training again. The
 preset ``paper`` uses the paper's protocol (2,586 samples), ``small`` a short one (a quick
-first look); ``off`` skips it. Both train with the ``fast`` preset: about 8x quicker than
-the ``paper`` training preset, at a held-out error 8 to 21 % higher (mean of five seeds,
-docs/models.md); train with ``paper`` through the API or ``catheter train`` to reproduce
-the paper's protocol.
+first look); ``off`` skips it. Both train with the ``fast`` preset, a budget of 1,200
+updates: on the default dataset its held-out error is 1 to 5 % below the earlier
+epoch-based fast preset's, which was 8 to 21 % above the ``paper`` training preset's at an
+eighth of its time (docs/models.md); train with ``paper`` through the API or
+``catheter train`` to reproduce the paper's protocol.
 
 Besides the active full-state model per kind, it trains the variants the experiments need
 (Exp 1 plans on x, y only: ``default-<kind>-xy``), inactive, so that a first start can run
