@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from controllers.models.base import (
     FittedDims,
@@ -230,8 +231,12 @@ class PCCModel(FittedDims):
         upper[6 * m:] = 10 * self.arc_length_mm
         lower[3 * m: 6 * m: 3] = 0.1 * self.arc_length_mm
         upper[3 * m: 6 * m: 3] = 10 * self.arc_length_mm
-        return least_squares(residual, p0, jac=jac, bounds=(lower, upper), x_scale="jac",
-                             tr_solver=solver, max_nfev=MAX_NFEV)
+        # One BLAS thread: the steps' small dense products and SVDs gain nothing from more,
+        # and on a loaded 2-core machine two threads made the default dataset's fit 19x
+        # slower (7.6 s against 0.3 s of CPU, measured); a worker process runs one anyway.
+        with threadpool_limits(limits=1, user_api="blas"):
+            return least_squares(residual, p0, jac=jac, bounds=(lower, upper), x_scale="jac",
+                                 tr_solver=solver, max_nfev=MAX_NFEV)
 
     # ------------------------------------------------------------------ interface
     def tip_state(self, q_kpa: np.ndarray, stage_mm: float | None = None) -> np.ndarray:
