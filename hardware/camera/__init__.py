@@ -12,6 +12,7 @@ from hardware.camera.calibration import (
     calibrate_from_board,
 )
 from hardware.camera.frames import FrameError, FrameSource, OpenCVFrameSource, check_frame
+from hardware.camera.lens import LensModel, calibrate_lens
 from hardware.camera.snapshot import HttpSnapshotFrameSource, open_frame_source
 from hardware.camera.tracker import (
     MARKER_NAMES,
@@ -31,12 +32,14 @@ __all__ = [
     "FrameSource",
     "HsvRange",
     "HttpSnapshotFrameSource",
+    "LensModel",
     "MarkerGeometryError",
     "MarkerNotVisibleError",
     "MarkerSpec",
     "MarkerTracker",
     "OpenCVFrameSource",
     "calibrate_from_board",
+    "calibrate_lens",
     "check_frame",
     "open_frame_source",
 ]

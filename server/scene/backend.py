@@ -54,11 +54,14 @@ class ActiveJob:
     stage_offset_mm: float = 0.0
     progress: float | None = None
     predicted_states: np.ndarray | None = None
+    message: str | None = None  # what the worker says it is doing: "step 3 of about 20"
 
 
 @dataclass(frozen=True)
 class TrialOutcome:
-    """The last finished trial, as the worker recorded it."""
+    """The last finished trial, as the worker recorded it; ``error`` is the worker's reason
+    when it failed or was cancelled, ``nearest`` the nearest reachable point (x_mm, y_mm)
+    when it was refused as unreachable."""
 
     trial_id: int
     job_id: int | None
@@ -71,6 +74,20 @@ class TrialOutcome:
     orientation_error_deg: float | None
     time_to_stable_s: float | None
     predicted_states: np.ndarray | None = None
+    error: str | None = None
+    nearest: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class TargetCheck:
+    """The server's verdict on a target before it is queued (the same check as the API):
+    whether it is reachable, with which stage offset, why not, and the nearest reachable
+    point (x_mm, y_mm[, theta_deg]) when there is one."""
+
+    reachable: bool
+    stage_offset_mm: float | None
+    message: str
+    nearest: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -79,8 +96,9 @@ class SceneState:
 
     ``backbone_mm`` is (K, 2) world-frame points base -> tip on the simulator, None on the
     real rig (the scene then draws a PCC shape through the tracked tip pose).
-    ``workspace_boundary_mm`` is a closed (P, 2) polygon of reachable tip positions with
-    the stage at 0 mm (from the active model or the dataset), or None when unknown.
+    ``workspace_boundary_mm`` is the closed (P, 2) outline of the tip positions the default
+    model can reach, in the world frame with the stage where the next trial starts (home;
+    the same workspace the API checks targets against), or None when unknown.
     ``latch_reason`` says why the e-stop is latched (estop, watchdog, sensor; none when
     not); ``commanded_kpa`` are the targets beside the measured ``pressures_kpa``;
     ``vented``: the vent valves are open; ``camera_available``: False on a rig without a
@@ -116,9 +134,10 @@ class SceneBackend(Protocol):
         controller: str,
         model_id: int | None,
         imaging_budget: int,
-        stage_offset_mm: float,
+        stage_offset_mm: float | str,
     ) -> int:
-        """Queue a trial job; returns its job id at once."""
+        """Queue a trial job; returns its job id at once. ``stage_offset_mm`` "auto" takes
+        the shared offset rule's number (the one check_target proposed)."""
         ...
 
     def cancel_job(self, job_id: int) -> None: ...
@@ -128,6 +147,26 @@ class SceneBackend(Protocol):
         ...
 
     def reset_estop(self) -> None: ...
+
+    def check_target(
+        self,
+        *,
+        target_x_mm: float,
+        target_y_mm: float,
+        target_theta_deg: float | None,
+        controller: str,
+        model_id: int | None,
+        stage_offset_mm: float | None,
+    ) -> TargetCheck:
+        """The API's own check of a target, without queueing anything; ``stage_offset_mm``
+        None asks for the shared offset rule's proposal."""
+        ...
+
+    def workspace_outline(self, model_id: int | None, stage_offset_mm: float = 0.0
+                          ) -> np.ndarray | None:
+        """The outline (P, 2) that `model_id` (None: the default model) reaches with the
+        stage where the next trial starts, moved by `stage_offset_mm`."""
+        ...
 
     def list_controllers(self) -> list[str]: ...
 
