@@ -82,9 +82,11 @@ PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(batch_size=8, lr=1e-3, max_epochs=200, decoder_epochs=50,
                          schedule="paper"),
     # A budget in updates, so the cost does not grow with the data: 1,200 updates of 128
-    # windows fit the first start's ten models into its 60 s on 2 cores (docs/models.md).
-    # max_epochs=60 gives the earlier, epoch-based fast preset (720 updates on the default
-    # dataset, 18,000 on 45,000 samples).
+    # windows, sized for the first start's ten models to fit its 60 s on 2 cores (an
+    # estimate from CPU times, not yet measured quietly), beat the epoch preset on the
+    # default dataset and miss it on a 45,000-sample arm (docs/models.md "Training at
+    # scale"). max_epochs=60 gives the earlier, epoch-based fast preset (720 updates on the
+    # default dataset, 11,000 to 18,000 on 45,000 samples).
     "fast": TrainConfig(batch_size=128, lr=1e-2, max_epochs=60, max_updates=1200,
                         validations=60, validation_windows=512, schedule="joint",
                         lr_schedule="cosine", patience=15, ema_decay=0.98, lifted_weight=0.3,
