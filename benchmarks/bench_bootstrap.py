@@ -20,8 +20,8 @@ from fastapi.testclient import TestClient
 
 from controllers.training.parallel import Trainer
 from server.app import create_app
+from server.jobs import Toolkit
 from server.settings import Settings
-from server.worker import Toolkit
 
 
 def first_start(data_dir: Path, processes: int | None) -> tuple[float, float, int]:
