@@ -215,6 +215,7 @@ def train_neural(
     seed: int,
     progress: ProgressCallback | None = None,
     device: torch.device | str = "cpu",
+    input_state_dims: int | None = None,
 ) -> NeuralFit:
     """Train NINK or LINK on `device`; the returned model's network is on the CPU.
 
@@ -222,12 +223,14 @@ def train_neural(
     without improvement and keeps the weights of the best validation round; otherwise it
     runs every round and keeps the last weights (the paper's protocol). With ``ema_decay``
     the weights validated, copied at the best round and kept are the averaged ones (the
-    history's train loss stays that of the raw weights).
+    history's train loss stays that of the raw weights). ``input_state_dims`` limits what
+    NINK's input networks see to the leading state coordinates (a delay embedding's x_k).
     """
     threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
     try:
-        return _train(kind, train, val, config, seed, progress, torch.device(device))
+        return _train(kind, train, val, config, seed, progress, torch.device(device),
+                      input_state_dims)
     finally:
         torch.set_num_threads(threads)
 
@@ -240,6 +243,7 @@ def _train(
     seed: int,
     progress: ProgressCallback | None,
     device: torch.device,
+    input_state_dims: int | None,
 ) -> NeuralFit:
     dtype = torch.float64 if config.dtype == "float64" else torch.float32
     generator = torch_generator(seed)
@@ -248,7 +252,8 @@ def _train(
     input_scaler = (BoxScaler.fit(train.inputs) if kind == "nink"
                     else BoxScaler.scale_only(train.inputs))
     model = build_neural_model(kind, state_scaler, input_scaler, train.state_columns,
-                               train.input_columns, generator=generator, dtype=dtype)
+                               train.input_columns, generator=generator, dtype=dtype,
+                               input_state_dims=input_state_dims)
     net = model.net.to(device)
     data = _Windows(train, config.horizon, state_scaler, input_scaler, dtype)
     val_batch = (_validation_batch(_Windows(val, config.horizon, state_scaler, input_scaler,
