@@ -30,6 +30,7 @@ def _timed(dataset, jobs, processes: int) -> tuple[float, dict[int, tuple]]:
 
 
 def _weights(model) -> list[np.ndarray]:
+    model = getattr(model, "inner", model)  # a delay-embedded model's own
     return [model.params_] if model.kind == "pcc" else [model.A, model.B]
 
 

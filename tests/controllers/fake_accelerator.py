@@ -138,7 +138,7 @@ def check_export_from_the_device() -> None:
     from controllers.training.synthetic import simulate_catheter
 
     data = simulate_catheter(n_trials=3, n_samples=120, seed=0)
-    model, _ = train_model("nink", data, max_updates=2, validations=1, horizon=5)
+    model, _ = train_model("nink", data, max_updates=2, validations=1, horizon=5, delays=0)
     A, z = model.A.copy(), model.lift(data.states[:5])
     with FakeAcceleratorMode():
         model.net.to(fake_device())

@@ -147,10 +147,11 @@ def test_parallel_training_gives_the_serial_weights() -> None:
     assert sorted(parallel) == [0, 1, 2, 3]
     for index in (1, 2):
         (a, report_a), (b, report_b) = serial[index], parallel[index]
-        state_a, state_b = a.net.state_dict(), b.net.state_dict()
+        # the fast preset's delay coordinates wrap the network's model (DelayEmbedded)
+        state_a, state_b = a.inner.net.state_dict(), b.inner.net.state_dict()
         assert all(torch.equal(state_a[k], state_b[k]) for k in state_a), jobs[index]
         assert report_a.history == report_b.history and report_b.updates == 6
-    assert np.array_equal(serial[0][0].A, parallel[0][0].A)
+    assert np.array_equal(serial[0][0].inner.A, parallel[0][0].inner.A)
     assert b.state_columns_ == ("x_mm", "y_mm")
     assert sorted(seen) == [(i, r) for i in (1, 2) for r in range(3)]
     for outcome in (serial[3], parallel[3]):
