@@ -83,6 +83,9 @@ class Settings(BaseSettings):
     bootstrap: BootstrapPreset = Field(
         "paper", description="first start: collect + train the defaults (paper|small|off)"
     )
+    training_device: Literal["auto", "cpu", "cuda"] = Field(
+        "auto", description="where NINK and LINK train: auto takes CUDA when torch sees it"
+    )
     trial_steps: int = Field(20, ge=1, le=400, description="default plan length per trial")
     max_queued_jobs: int = Field(16, ge=1, le=1000)
     api_threads: int = Field(8, ge=1, le=200, description="threads that serve the plain "

@@ -32,13 +32,27 @@ class TrainConfig(BaseModel):
 
     batch_size: int = Field(8, ge=1)
     lr: float = Field(1e-3, gt=0.0)
-    max_epochs: int = Field(200, ge=1)
+    max_epochs: int = Field(200, ge=1, description="passes over the training windows of the "
+                            "first phase; unused when max_updates is set")
+    max_updates: int | None = Field(
+        None, ge=1, description="the first phase's budget in optimiser updates, whatever the "
+        "dataset size: every batch is full (a batch may span two shuffles of the windows), "
+        "the cosine decay runs over the updates and the validation trial is scored "
+        "`validations` times, evenly spaced; None: max_epochs passes over the data")
+    validations: int = Field(60, ge=1, description="with max_updates: how often the "
+                             "validation trial is scored over the budget (patience counts "
+                             "these scorings)")
+    validation_windows: int | None = Field(
+        None, ge=1, description="score at most this many of the validation trials' R-step "
+        "windows, evenly spaced (neighbours overlap in all but one sample), so that a "
+        "scoring costs the same on any dataset; None scores them all")
     decoder_epochs: int = Field(0, ge=0, description="decoder-only phase on the frozen lifting")
     horizon: int = Field(DEFAULT_HORIZON, ge=1, description="R of the R-step loss")
     schedule: Literal["paper", "joint"] = "paper"
     lr_schedule: Literal["constant", "cosine"] = "constant"
     patience: int | None = Field(None, ge=1, description="early stopping on the validation "
-                                 "trial; None trains every epoch")
+                                 "trial after this many epochs (or validations, with "
+                                 "max_updates) without improvement; None trains to the end")
     input_state: InputState = Field(
         "recorded", description="the state NINK's input encoder sees in the R-step rollout: "
         "the recorded x_k (eq. 10 as written) or the decoded prediction, as predict() and "
@@ -73,7 +87,14 @@ class TrainConfig(BaseModel):
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(batch_size=8, lr=1e-3, max_epochs=200, decoder_epochs=50,
                          schedule="paper"),
-    "fast": TrainConfig(batch_size=128, lr=1e-2, max_epochs=60, schedule="joint",
+    # A budget in updates, so the cost does not grow with the data: 1,200 updates of 128
+    # windows, sized for the first start's ten models to fit its 60 s on 2 cores (an
+    # estimate from CPU times, not yet measured quietly), beat the epoch preset on the
+    # default dataset and miss it on a 45,000-sample arm (docs/models.md "Training at
+    # scale"). max_epochs=60 gives the earlier, epoch-based fast preset (720 updates on the
+    # default dataset, 11,000 to 18,000 on 45,000 samples).
+    "fast": TrainConfig(batch_size=128, lr=1e-2, max_epochs=60, max_updates=1200,
+                        validations=60, validation_windows=512, schedule="joint",
                         lr_schedule="cosine", patience=15, ema_decay=0.98, lifted_weight=0.3,
                         input_state="predicted", delays=2, monomial_degree=2),
 }
@@ -83,11 +104,17 @@ them. The fast schedule without delays is ``fast`` with ``delays=0, monomial_deg
 
 
 def resolve_config(preset: str | TrainConfig, **overrides: object) -> TrainConfig:
-    """A preset by name (or a config) with field overrides applied."""
+    """A preset by name (or a config) with field overrides applied.
+
+    Overriding ``max_epochs`` without ``max_updates`` asks for an epoch budget: it clears
+    the preset's update budget (``fast`` with ``max_epochs=60`` is the epoch-based preset).
+    """
     if isinstance(preset, TrainConfig):
         base = preset
     elif preset in PRESETS:
         base = PRESETS[preset]
     else:
         raise ConfigError(f"unknown training preset {preset!r}; choose one of {list(PRESETS)}")
+    if "max_epochs" in overrides and "max_updates" not in overrides:
+        overrides = {**overrides, "max_updates": None}
     return TrainConfig(**{**base.model_dump(), **overrides}) if overrides else base

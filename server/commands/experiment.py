@@ -22,6 +22,7 @@ from server.commands.collect import rig_config_from_args
 def register(parser: argparse.ArgumentParser) -> None:
     from controllers.control import METHODS
     from controllers.experiments.setups import SETUPS
+    from controllers.training.device import DEVICE_CHOICES
 
     parser.add_argument("which", choices=("exp1", "exp2"), help="Exp 1 (Table I) or Exp 2 "
                         "(Table II)")
@@ -29,6 +30,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="dataset folder to train the models on (catheter collect)")
     parser.add_argument("--methods", default=None,
                         help=f"comma-separated methods (default {','.join(METHODS)})")
+    parser.add_argument("--device", choices=DEVICE_CHOICES, default="auto",
+                        help="where NINK and LINK train: auto takes CUDA when torch sees it")
     parser.add_argument("--setup", choices=sorted(SETUPS), default="default",
                         help="training and control setup: 'paper' reproduces the first "
                              "tables of docs/results.md, 'default' is the one that measured "
@@ -145,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
         for method in methods:
             model, report = train_model(METHOD_KINDS[method], dataset, preset=setup.preset,
                                         seed=args.seed, state_columns=columns,
-                                        **setup.train_overrides)
+                                        device=args.device, **setup.train_overrides)
             print(f"trained {method} ({METHOD_KINDS[method]}) in {report.wall_time_s:.1f} s")
             options = {} if method == "pcc" else {"settings": setup.mpc}
             controllers[method] = build_controller(method, model, session.limits,
