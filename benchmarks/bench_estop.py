@@ -200,7 +200,9 @@ def serve(port: int, data_dir: Path, log_path: Path, serial_port: str | None,
         console.worker.estop = timed
 
     logging.basicConfig(level=logging.ERROR)  # not a warning line per e-stop
-    rig: dict[str, Any] = {"bootstrap": "off"}
+    # one rig identity on both paths: the standalone rig serves the bench the data came from,
+    # so the serial console uses the models the simulated one trained (models are per rig)
+    rig: dict[str, Any] = {"bootstrap": "off", "rig_id": "bench-estop"}
     if serial_port is not None:
         rig.update(hardware_backend="serial", serial_port=serial_port,
                    camera_source=camera_source, calibration_path=calibration_path)
@@ -390,7 +392,8 @@ def press_estops(http: httpx.Client, estop: httpx.Client, n: int, rng: random.Ra
         if with_experiment:
             r = http.post(f"{API}/experiments", json={"experiment": "exp1",
                                                       "controllers": ["ssm"], "seed": 0})
-            r.raise_for_status()
+            if r.status_code != 202:
+                raise RuntimeError(f"the experiment was refused: {r.status_code} {r.text}")
             job_id = r.json()["id"]
             wait_job(http, job_id, ("running", "succeeded", "failed", "cancelled"))
         time.sleep(rng.uniform(0.3, 1.5))
