@@ -3,10 +3,12 @@
 Each job is one ``train_model`` call in a worker process started with ``spawn`` (a fresh
 interpreter: no threads or locks inherited from a server). Training uses one torch thread
 in a worker as it does in serial (``TrainConfig.torch_threads``), so a job gives the same
-weights in parallel as in serial (tested); the workers' BLAS (numpy, scipy) runs one
-thread too: two processes with two BLAS threads each on two cores made the PCC fit's small
-matrix products up to 100x slower (measured under load). The jobs start longest first
-(neural models before the closed-form fits), so that the short ones fill in at the end.
+weights in parallel as in serial (tested). BLAS (numpy, scipy) runs one thread too, in the
+workers and in serial alike: a multi-threaded least squares sums in another order (MBKM's
+weights differed by 1e-13), and two processes with two BLAS threads each on two cores made
+the PCC fit's small matrix products up to 100x slower (measured under load). The jobs
+start longest first (neural models before the closed-form fits), so that the short ones
+fill in at the end.
 Progress comes back through a queue and reaches the caller's callback in the calling
 process, with the job's index.
 """
@@ -21,6 +23,8 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
+
+from threadpoolctl import threadpool_limits
 
 from controllers.training.api import TrainReport, train_model
 from controllers.training.neural import TrainProgress
@@ -71,7 +75,9 @@ def train_jobs(dataset: Dataset, jobs: Sequence[TrainJob], processes: int | None
     if processes <= 1:
         for index, job in enumerate(jobs):
             try:
-                yield index, _train(dataset, job, device, _callback(progress, index))
+                with threadpool_limits(limits=1):  # the workers' one BLAS thread: same sums
+                    outcome = _train(dataset, job, device, _callback(progress, index))
+                yield index, outcome
             except Exception as e:
                 if not return_exceptions:
                     raise
