@@ -234,16 +234,19 @@ def candidate_targets(database_url: str, artifact_dir: Path, dataset_id: int, ri
 async def warm_up(http: httpx.AsyncClient, candidates: list[dict[str, float]],
                   warmup_jobs: list[int]) -> list[dict[str, float]]:
     """The targets the rig's model takes: each candidate is run once, and one the model
-    refuses is replaced by the nearest point its refusal names (run once more, unless the
-    console refuses that one at submit: outside the measured hull). The load
-    then posts these, so that its trials move the rig instead of failing at the first
-    plan; the warm-up's jobs are checked with the rest."""
+    refuses, at submit (422) or in the job, is replaced by the nearest point the refusal
+    names, and tried once more. The load then posts these, so that its trials move the rig
+    instead of failing at the first plan; the warm-up's jobs are checked with the rest."""
     confirmed = []
     for target in candidates:
         for _ in range(2):
             r = await http.post(f"{API}/jobs", json={"target": target, "controller": "ssm"})
-            if r.status_code == 422:  # outside the measured hull (the model's nearest point)
-                break
+            if r.status_code == 422:  # outside the model's reach: try the nearest point it names
+                nearest_xy = r.json().get("nearest")
+                if nearest_xy is None:
+                    break
+                target = {"x_mm": float(nearest_xy[0]), "y_mm": float(nearest_xy[1])}
+                continue
             if r.status_code != 202:
                 raise RuntimeError(f"warm-up trial refused at submit: {r.status_code} {r.text}")
             warmup_jobs.append(r.json()["id"])
