@@ -129,14 +129,15 @@ class ConsoleProcess:
 
 
 def start_console(rig: str, seed: int, database_url: str, artifact_dir: Path, root: Path,
-                  mix: LoadMix) -> ConsoleProcess:
-    """`catheter serve` for one simulated rig (no 3D console, no first-start training)."""
+                  mix: LoadMix, extra_env: dict[str, str] | None = None) -> ConsoleProcess:
+    """`catheter serve` for one simulated rig (no 3D console, no first-start training);
+    `extra_env` adds or overrides settings."""
     port = free_port()
     env = {**os.environ, "CATHETER_DATABASE_URL": database_url, "CATHETER_RIG_ID": rig,
            "CATHETER_ARTIFACT_DIR": str(artifact_dir), "CATHETER_DATA_DIR": str(root / rig),
            "CATHETER_RIG_SEED": str(seed), "CATHETER_TRIAL_STEPS": str(mix.trial_steps),
            "CATHETER_SCENE_ENABLED": "false", "CATHETER_BOOTSTRAP": "off",
-           "CATHETER_PORT": str(port), "CATHETER_HOST": "127.0.0.1"}
+           "CATHETER_PORT": str(port), "CATHETER_HOST": "127.0.0.1", **(extra_env or {})}
     env.pop("CATHETER_ENV_FILE", None)
     log_path = root / f"{rig}.log"
     with log_path.open("w") as log:

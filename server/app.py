@@ -35,6 +35,7 @@ from hardware.pose import Pose
 from hardware.session import RigConfig, open_session
 from hardware.version import software_version
 from server.admission import AdmissionMiddleware
+from server.api.read_cache import ReadCacheMiddleware
 from server.api.schemas import (
     DatasetCollect,
     ExperimentCreate,
@@ -205,6 +206,12 @@ class ConsoleState:
             token_required=self.settings.token_required,
             scene_url=None if self.scene is None else self.scene.url,
         )
+
+    def health_token(self) -> tuple:
+        """What :meth:`health` is made of, as it changes (the read cache's token)."""
+        active = self.worker.active
+        return (self.worker.snapshot.version, self.worker.latch.state(),
+                None if active is None else active.job_id, len(self.worker.queued_ids()))
 
     # ----------------------------------------------------------------- SceneBackend
     def submit_job(self, *, target_x_mm: float, target_y_mm: float,
@@ -421,6 +428,11 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
     estop_paths = frozenset({f"{API_PREFIX}/estop"})
     app.add_middleware(AdmissionMiddleware, limit=settings.api_concurrency,
                        exempt=estop_paths | {f"{API_PREFIX}/health"})
+    if settings.read_cache_enabled:  # outside admission: a hit takes no slot
+        from server.api.cached_reads import read_cache_rules
+
+        app.add_middleware(ReadCacheMiddleware, rules=read_cache_rules(
+            lambda: getattr(app.state, "console", None)))
     # Outermost but one: a foreign Host or a change from a foreign page never reaches the
     # app.
     app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),

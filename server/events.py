@@ -6,6 +6,7 @@ loses its oldest events instead of holding up the worker.
 
 from __future__ import annotations
 
+import json
 import logging
 import queue
 import threading
@@ -13,6 +14,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -30,6 +32,11 @@ class Event:
 
     def as_dict(self) -> dict[str, Any]:
         return {"type": self.type, "time_unix_s": self.time_unix_s, **self.data}
+
+    @cached_property
+    def json_text(self) -> str:
+        """`as_dict()` as JSON, made once however many streams send it."""
+        return json.dumps(self.as_dict(), default=str)
 
 
 class Subscription:

@@ -58,12 +58,14 @@ class RigSnapshot:
 
 
 class SnapshotHolder:
-    """A thread-safe holder of the latest RigSnapshot."""
+    """A thread-safe holder of the latest RigSnapshot; `version` counts its updates (what
+    is built from a snapshot is current while the version is)."""
 
     def __init__(self, n_inputs: int) -> None:
         self._lock = threading.Lock()
         zeros = (0.0,) * n_inputs
         self._snapshot = RigSnapshot(False, zeros, zeros, 0.0, False, 0.0, None, None)
+        self.version = 0
 
     def get(self) -> RigSnapshot:
         with self._lock:
@@ -72,6 +74,7 @@ class SnapshotHolder:
     def update(self, **fields: Any) -> None:
         with self._lock:
             self._snapshot = replace(self._snapshot, **fields)
+            self.version += 1
 
     def record_status(self, status: RigStatus, backbone_mm: np.ndarray | None) -> None:
         """Take over a RigStatus of the session contract (see server/rig.py)."""

@@ -94,6 +94,11 @@ class Settings(BaseSettings):
     api_concurrency: int = Field(8, ge=1, le=1000, description="requests worked on at once "
                                  "(the rest wait their turn; the e-stop never does): a short "
                                  "turn of the event loop for the e-stop's request")
+    read_cache: bool | None = Field(
+        None, description="answer repeated reads (health, trial and job lists, a trial and "
+        "its CSV) from memory until a write changes them (server/api/read_cache.py); "
+        "default: on for the embedded SQLite store, off for a server database, whose other "
+        "consoles' writes this console does not see")
     stream_interval_s: float = Field(0.5, gt=0.0, le=10.0, description="SSE state period")
     gil_switch_interval_s: float = Field(
         0.001, gt=0.0, le=0.1, description="while the console serves, a thread waiting for "
@@ -121,6 +126,12 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(self.data_dir / 'console.db').resolve()}"
+
+    @property
+    def read_cache_enabled(self) -> bool:
+        if self.read_cache is not None:
+            return self.read_cache
+        return self.resolved_database_url.startswith("sqlite")
 
     @property
     def resolved_rig_id(self) -> str:

@@ -18,6 +18,7 @@ from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import StaticPool
 
+from server.db.generations import WriteGenerations
 from server.db.rows import RIG_KEY
 
 log = logging.getLogger(__name__)
@@ -57,12 +58,15 @@ def _sqlite_pragmas(dbapi_connection, _record) -> None:
 
 class Database:
     """An engine plus its session factory for the console of rig `rig_id`; `session()`
-    commits on success, rolls back else."""
+    commits on success, rolls back else. `generations` counts this process's committed
+    writes (server/db/generations.py)."""
 
     def __init__(self, engine: Engine, *, rig_id: str) -> None:
         self.engine = engine
         self.rig_id = rig_id
         self._factory = sessionmaker(engine, expire_on_commit=False, info={RIG_KEY: rig_id})
+        self.generations = WriteGenerations()
+        self.generations.watch(self._factory)
 
     @classmethod
     def from_url(cls, url: str, *, rig_id: str) -> Database:

@@ -12,7 +12,6 @@ import asyncio
 import json
 import time
 from collections.abc import AsyncIterator
-from typing import Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import StreamingResponse
@@ -24,8 +23,8 @@ router = APIRouter(tags=["stream"])
 POLL_S = 0.05
 
 
-def _frame(event_type: str, data: dict[str, Any]) -> str:
-    return f"event: {event_type}\ndata: {json.dumps(data, default=str)}\n\n"
+def _frame(event_type: str, data_json: str) -> str:
+    return f"event: {event_type}\ndata: {data_json}\n\n"
 
 
 @router.get("/stream", response_class=StreamingResponse,
@@ -44,14 +43,14 @@ async def stream(request: Request, console: ConsoleDep,
                 now = time.monotonic()
                 if now >= next_state:
                     next_state = now + interval_s
-                    yield _frame("state", console.health().model_dump(mode="json"))
+                    yield _frame("state", json.dumps(console.health().model_dump(mode="json")))
                     sent += 1
                     continue
                 pending = subscription.drain()
                 if not pending:
                     await asyncio.sleep(POLL_S)
                 for event in pending[: None if max_events is None else max_events - sent]:
-                    yield _frame(event.type, event.as_dict())
+                    yield _frame(event.type, event.json_text)
                     sent += 1
 
     return StreamingResponse(events(), media_type="text/event-stream",

@@ -1,0 +1,110 @@
+"""Answers to repeated reads from memory, as long as nothing they were built from changed.
+
+Forty clients polling the same few lists, a recent trial and its CSV ask the same questions
+many times between two writes; building each answer again (queries, ORM rows, validation,
+JSON) cost a few milliseconds of the one core the console's Python gets. Each rule names
+the GET paths it serves and a token: what the answer depends on, read before the answer is
+built (the store's write generations, server/db/generations.py; the rig snapshot's
+version). A stored 200 answer (status, headers, body, byte for byte) is sent again while
+its path and query are asked and the token is unchanged; any write that could change it
+moves the token first, so a cached answer is never staler than a fresh read started at the
+same moment. Pure ASGI, outside the admission limit: a hit costs a dictionary look-up and
+no thread. Everything else (other methods and paths, errors, a miss) goes to the app.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import OrderedDict
+from collections.abc import Awaitable, Callable, Hashable
+from dataclasses import dataclass
+from typing import Any
+
+ASGIApp = Callable[[dict[str, Any], Callable[[], Awaitable[Any]],
+                    Callable[[dict[str, Any]], Awaitable[None]]], Awaitable[None]]
+Token = Callable[[re.Match[str]], Hashable | None]
+"""What an answer for this path depends on now; None: the console cannot say (no caching)."""
+
+MAX_ENTRIES = 256  # distinct path + query answers kept (least recently used go first)
+MAX_BODY_BYTES = 1 << 20  # larger answers are not kept
+
+
+@dataclass(frozen=True)
+class CacheRule:
+    """GET paths matching `pattern` (the whole path) are cached under `token`."""
+
+    pattern: re.Pattern[str]
+    token: Token
+
+
+@dataclass(frozen=True)
+class _Entry:
+    token: Hashable
+    start: dict[str, Any]
+    body: dict[str, Any]
+
+
+class ReadCacheMiddleware:
+    """Serves repeated GETs that `rules` name from memory while their token holds."""
+
+    def __init__(self, app: ASGIApp, rules: tuple[CacheRule, ...],
+                 max_entries: int = MAX_ENTRIES) -> None:
+        self.app = app
+        self.rules = rules
+        self.max_entries = max_entries
+        self._entries: OrderedDict[tuple[str, bytes], _Entry] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    async def __call__(self, scope: dict[str, Any], receive: Callable[[], Awaitable[Any]],
+                       send: Callable[[dict[str, Any]], Awaitable[None]]) -> None:
+        token = self._token(scope) if scope["type"] == "http" and scope["method"] == "GET" \
+            else None
+        if token is None:
+            await self.app(scope, receive, send)
+            return
+        key = (scope["path"], scope.get("query_string", b""))
+        entry = self._entries.get(key)
+        if entry is not None and entry.token == token:
+            self.hits += 1
+            self._entries.move_to_end(key)
+            await send(entry.start)
+            await send(entry.body)
+            return
+        self.misses += 1
+        await self._answer_and_keep(scope, receive, send, key, token)
+
+    def _token(self, scope: dict[str, Any]) -> Hashable | None:
+        for rule in self.rules:
+            match = rule.pattern.fullmatch(scope["path"])
+            if match is not None:
+                return rule.token(match)
+        return None
+
+    async def _answer_and_keep(self, scope: dict[str, Any],
+                               receive: Callable[[], Awaitable[Any]],
+                               send: Callable[[dict[str, Any]], Awaitable[None]],
+                               key: tuple[str, bytes], token: Hashable) -> None:
+        start: dict[str, Any] | None = None
+        chunks: list[bytes] = []
+        size = 0
+
+        async def keep(message: dict[str, Any]) -> None:
+            nonlocal start, size
+            if message["type"] == "http.response.start":
+                start = message if message["status"] == 200 else None
+            elif message["type"] == "http.response.body" and start is not None:
+                chunks.append(message.get("body", b""))
+                size += len(chunks[-1])
+                if not message.get("more_body", False) and size <= MAX_BODY_BYTES:
+                    self._keep(key, _Entry(token, start, {"type": "http.response.body",
+                                                          "body": b"".join(chunks)}))
+            await send(message)
+
+        await self.app(scope, receive, keep)
+
+    def _keep(self, key: tuple[str, bytes], entry: _Entry) -> None:
+        self._entries[key] = entry
+        self._entries.move_to_end(key)
+        while len(self._entries) > self.max_entries:
+            self._entries.popitem(last=False)
