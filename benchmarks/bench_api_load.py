@@ -10,10 +10,15 @@ saw: every stream must have got the same job, sample, trial and estop events, on
 event per stored sample (none dropped). Goals: 0 errors, p99 <= 250 ms.
 
 The baseline, in the same run: the same console with one reader alone (no streams, no
-posters), for the ratio of the loaded latencies to the unloaded ones.
+posters), for the ratio of the loaded latencies to the unloaded ones. With
+``--compare-cache`` the same load runs first with the read cache off
+(``CATHETER_READ_CACHE=false``: every read from the store, as before issue 13's cache), for
+the ratio of the two. The load generator's own CPU (this process's, over the load) is
+reported beside: on 2 cores it competes with the console.
 
     python -m benchmarks api_load                  # 60 s, then the 15 s baseline
     python -m benchmarks api_load --duration-s 20  # shorter
+    python -m benchmarks api_load --duration-s 20 --compare-cache --no-baseline
 
 The clients and their checks are benchmarks/bench_multirig.py's (which runs the same mix
 on two consoles sharing a PostgreSQL store).
@@ -38,26 +43,33 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").partition("\n")[0])
     parser.add_argument("--duration-s", type=float, default=LOAD.duration_s)
     parser.add_argument("--no-baseline", action="store_true")
+    parser.add_argument("--compare-cache", action="store_true",
+                        help="run the load with the read cache off first")
     args = parser.parse_args(argv or [])
-    runs = [("load", replace(LOAD, duration_s=args.duration_s))]
+    load = replace(LOAD, duration_s=args.duration_s)
+    runs = [("load", load, {})]
+    if args.compare_cache:
+        runs.insert(0, ("load, read cache off", load, {"CATHETER_READ_CACHE": "false"}))
     if not args.no_baseline:
-        runs.append(("baseline: one reader alone", BASELINE))
-    reports: list[Report] = []
-    for title, mix in runs:
+        runs.append(("baseline: one reader alone", BASELINE, {}))
+    reports: dict[str, Report] = {}
+    for title, mix, env in runs:
         print(f"== {title}: {mix.readers} readers, {mix.streams} SSE streams, {mix.posters} "
               f"posters, {mix.duration_s:.0f} s, {mix.trial_steps} steps per trial")
-        started = time.perf_counter()
-        reports.append(run(mix, rigs=(RIG,), sqlite=True))
-        print("\n".join(reports[-1].lines()))
-        print(f"wall time {time.perf_counter() - started:.0f} s (setup and checks included)")
-    loaded = reports[0]
-    if len(reports) == 2:
-        alone = reports[1]
-        p50, p99 = (loaded.percentile_ms(q) / alone.percentile_ms(q) for q in (50, 99))
-        print(f"ratio load / baseline: p50 {p50:.1f}, p99 {p99:.1f}")
+        started, cpu = time.perf_counter(), time.process_time()
+        reports[title] = run(mix, rigs=(RIG,), sqlite=True, extra_env=env)
+        print("\n".join(reports[title].lines()))
+        print(f"wall time {time.perf_counter() - started:.0f} s (setup and checks included), "
+              f"load generator CPU {time.process_time() - cpu:.0f} s (setup included)")
+    loaded = reports["load"]
+    for title in ("load, read cache off", "baseline: one reader alone"):
+        if title in reports:
+            other = reports[title]
+            p50, p99 = (loaded.percentile_ms(q) / other.percentile_ms(q) for q in (50, 99))
+            print(f"ratio load / {title}: p50 {p50:.2f}, p99 {p99:.2f}")
     met = not loaded.errors and loaded.percentile_ms(99) <= P99_GOAL_MS
     print(f"goals (0 errors, p99 <= {P99_GOAL_MS:.0f} ms): {'met' if met else 'NOT met'}")
-    if any(r.errors or r.problems for r in reports):
+    if any(r.errors or r.problems for r in reports.values()):
         sys.exit(1)
 
 

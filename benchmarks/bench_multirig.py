@@ -393,9 +393,17 @@ def spread(total: int, consoles: int) -> list[int]:
 
 async def drive(consoles: list[ConsoleProcess], mix: LoadMix, database_url: str,
                 artifact_dir: Path) -> Load:
-    limits = httpx.Limits(max_connections=mix.readers + mix.streams + mix.posters + 8)
+    limits = httpx.Limits(max_connections=mix.streams + mix.posters + 8)
     clients = {c.rig: httpx.AsyncClient(base_url=c.url, timeout=60.0, limits=limits)
                for c in consoles}
+    # A client (one connection) per reader, as 40 dashboards would be: httpx's pool scans
+    # all its connections on every request, which made one shared pool of 58 the load
+    # generator's largest cost (docs/benchmarks.md, api_load).
+    own: list[httpx.AsyncClient] = []
+
+    def reader_client(console: ConsoleProcess) -> httpx.AsyncClient:
+        own.append(httpx.AsyncClient(base_url=console.url, timeout=60.0))
+        return own[-1]
     report = Report(rigs=tuple(c.rig for c in consoles))
     clock = time.perf_counter()
 
@@ -428,7 +436,7 @@ async def drive(consoles: list[ConsoleProcess], mix: LoadMix, database_url: str,
                 streams.append((asyncio.create_task(
                     load.stream(clients[c.rig], c.rig, connected, done)), connected))
         await asyncio.wait_for(asyncio.gather(*(e.wait() for _, e in streams)), 60)
-        workers = [asyncio.create_task(load.reader(clients[c.rig], c.rig, k))
+        workers = [asyncio.create_task(load.reader(reader_client(c), c.rig, k))
                    for c, count in zip(consoles, spread(mix.readers, n), strict=True)
                    for k in range(count)]
         workers += [asyncio.create_task(load.poster(clients[c.rig], c.rig, targets[c.rig],
@@ -458,7 +466,7 @@ async def drive(consoles: list[ConsoleProcess], mix: LoadMix, database_url: str,
         phase("drain")
         return load
     finally:
-        for client in clients.values():
+        for client in (*clients.values(), *own):
             await client.aclose()
 
 
@@ -563,9 +571,9 @@ def check_streams(load: Load, estops: int = 0) -> None:
 
 # --------------------------------------------------------------------- the run
 def run(mix: LoadMix, database_url: str | None = None, rigs: tuple[str, ...] = RIGS,
-        sqlite: bool = False) -> Report:
+        sqlite: bool = False, extra_env: dict[str, str] | None = None) -> Report:
     """Start a console per rig on `database_url` (else a throwaway PostgreSQL cluster, or
-    with `sqlite` the embedded store), load, check."""
+    with `sqlite` the embedded store) with the settings `extra_env` adds, load, check."""
     with tempfile.TemporaryDirectory(prefix="bench-multirig-") as tmp, \
             contextlib.ExitStack() as stack:
         root = Path(tmp)
@@ -575,7 +583,7 @@ def run(mix: LoadMix, database_url: str | None = None, rigs: tuple[str, ...] = R
             cluster = stack.enter_context(PostgresCluster.start())
             database_url = cluster.create_database("multirig")
         artifact_dir = root / "shared-artifacts"
-        consoles = [start_console(rig, seed, database_url, artifact_dir, root, mix)
+        consoles = [start_console(rig, seed, database_url, artifact_dir, root, mix, extra_env)
                     for seed, rig in enumerate(rigs, 1)]
         try:
             # A loop of its own, in a thread of its own: the caller may run one already

@@ -10,6 +10,7 @@ the scene and the REST API share one validation path and one queue.
 from __future__ import annotations
 
 import gc
+import json
 import logging
 import sys
 from collections.abc import AsyncIterator, Callable
@@ -94,6 +95,7 @@ class ConsoleState:
         self.bus = bus
         self.scene: Any = None
         self._last_outcome: TrialOutcome | None = None
+        self._health_json: tuple[tuple, str] | None = None
 
     # ----------------------------------------------------------------- submissions
     def _need_camera(self, job: str) -> None:
@@ -212,6 +214,15 @@ class ConsoleState:
         active = self.worker.active
         return (self.worker.snapshot.version, self.worker.latch.state(),
                 None if active is None else active.job_id, len(self.worker.queued_ids()))
+
+    def health_json(self) -> str:
+        """:meth:`health` as JSON, made once per change however many streams send it."""
+        token = self.health_token()
+        cached = self._health_json
+        if cached is None or cached[0] != token:
+            cached = self._health_json = (token, json.dumps(self.health().model_dump(
+                mode="json")))
+        return cached[1]
 
     # ----------------------------------------------------------------- SceneBackend
     def submit_job(self, *, target_x_mm: float, target_y_mm: float,

@@ -9,7 +9,6 @@ after that many events (for scripts and tests); otherwise it runs until the clie
 from __future__ import annotations
 
 import asyncio
-import json
 import time
 from collections.abc import AsyncIterator
 
@@ -43,7 +42,7 @@ async def stream(request: Request, console: ConsoleDep,
                 now = time.monotonic()
                 if now >= next_state:
                     next_state = now + interval_s
-                    yield _frame("state", json.dumps(console.health().model_dump(mode="json")))
+                    yield _frame("state", console.health_json())
                     sent += 1
                     continue
                 pending = subscription.drain()
