@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import json
 import logging
-import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -40,30 +40,25 @@ class Event:
 
 
 class Subscription:
-    """A subscriber's bounded queue; `drain()` never blocks."""
+    """A subscriber's bounded queue; `drain()` never blocks. A deque: its append and popleft
+    are atomic, and a full one drops its oldest event itself (a ``queue.Queue``, with its
+    condition variables, cost the worker's thread more per event than the sample's write)."""
 
     def __init__(self, maxsize: int) -> None:
-        self._queue: queue.Queue[Event] = queue.Queue(maxsize)
+        self._queue: deque[Event] = deque(maxlen=maxsize)
         self.dropped = 0
 
     def put(self, event: Event) -> None:
-        while True:
-            try:
-                self._queue.put_nowait(event)
-                return
-            except queue.Full:
-                try:
-                    self._queue.get_nowait()
-                    self.dropped += 1
-                except queue.Empty:
-                    pass
+        if len(self._queue) == self._queue.maxlen:
+            self.dropped += 1  # for the log line; two publishers at once may miss one
+        self._queue.append(event)
 
     def drain(self) -> list[Event]:
         events = []
         while True:
             try:
-                events.append(self._queue.get_nowait())
-            except queue.Empty:
+                events.append(self._queue.popleft())
+            except IndexError:
                 return events
 
 

@@ -8,12 +8,16 @@ built (the store's write generations, server/db/generations.py; the rig snapshot
 version). A stored 200 answer (status, headers, body, byte for byte) is sent again while
 its path and query are asked and the token is unchanged; any write that could change it
 moves the token first, so a cached answer is never staler than a fresh read started at the
-same moment. Pure ASGI, outside the admission limit: a hit costs a dictionary look-up and
-no thread. Everything else (other methods and paths, errors, a miss) goes to the app.
+same moment. Readers that miss while the same answer (same path, query and token) is being
+built wait for it instead of building it again: after a running trial's next sample, the
+forty readers of its CSV make one answer, not several. Pure ASGI, outside the admission
+limit: a hit costs a dictionary look-up and no thread. Everything else (other methods and
+paths, errors, a miss) goes to the app.
 """
 
 from __future__ import annotations
 
+import asyncio
 import re
 from collections import OrderedDict
 from collections.abc import Awaitable, Callable, Hashable
@@ -53,8 +57,8 @@ class ReadCacheMiddleware:
         self.rules = rules
         self.max_entries = max_entries
         self._entries: OrderedDict[tuple[str, bytes], _Entry] = OrderedDict()
-        self.hits = 0
-        self.misses = 0
+        self._building: dict[tuple[str, bytes], tuple[Hashable, asyncio.Future[_Entry | None]]] \
+            = {}
 
     async def __call__(self, scope: dict[str, Any], receive: Callable[[], Awaitable[Any]],
                        send: Callable[[dict[str, Any]], Awaitable[None]]) -> None:
@@ -66,13 +70,23 @@ class ReadCacheMiddleware:
         key = (scope["path"], scope.get("query_string", b""))
         entry = self._entries.get(key)
         if entry is not None and entry.token == token:
-            self.hits += 1
             self._entries.move_to_end(key)
-            await send(entry.start)
-            await send(entry.body)
+        else:
+            entry = await self._built_by_another(key, token)
+        if entry is None:
+            await self._answer_and_keep(scope, receive, send, key, token)
             return
-        self.misses += 1
-        await self._answer_and_keep(scope, receive, send, key, token)
+        await send(entry.start)
+        await send(entry.body)
+
+    async def _built_by_another(self, key: tuple[str, bytes], token: Hashable
+                                ) -> _Entry | None:
+        """The answer another request is building for `key` under `token`, once built; None
+        when none is (or it was no 200): this request builds its own."""
+        building = self._building.get(key)
+        if building is None or building[0] != token:
+            return None
+        return await asyncio.shield(building[1])
 
     def _token(self, scope: dict[str, Any]) -> Hashable | None:
         for rule in self.rules:
@@ -88,6 +102,8 @@ class ReadCacheMiddleware:
         start: dict[str, Any] | None = None
         chunks: list[bytes] = []
         size = 0
+        built: asyncio.Future[_Entry | None] = asyncio.get_running_loop().create_future()
+        self._building[key] = (token, built)
 
         async def keep(message: dict[str, Any]) -> None:
             nonlocal start, size
@@ -97,11 +113,19 @@ class ReadCacheMiddleware:
                 chunks.append(message.get("body", b""))
                 size += len(chunks[-1])
                 if not message.get("more_body", False) and size <= MAX_BODY_BYTES:
-                    self._keep(key, _Entry(token, start, {"type": "http.response.body",
-                                                          "body": b"".join(chunks)}))
+                    entry = _Entry(token, start, {"type": "http.response.body",
+                                                  "body": b"".join(chunks)})
+                    self._keep(key, entry)
+                    built.set_result(entry)
             await send(message)
 
-        await self.app(scope, receive, keep)
+        try:
+            await self.app(scope, receive, keep)
+        finally:
+            if not built.done():
+                built.set_result(None)
+            if self._building.get(key, (None, None))[1] is built:
+                del self._building[key]
 
     def _keep(self, key: tuple[str, bytes], entry: _Entry) -> None:
         self._entries[key] = entry
