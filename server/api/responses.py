@@ -1,5 +1,6 @@
 """The error answers each operation documents in the OpenAPI document, all of them
-:class:`~server.api.schemas.ErrorPublic` bodies.
+:class:`~server.api.schemas.ErrorPublic` bodies; and :func:`json_answer`, the plain reads'
+way to send their documented model.
 
 Every operation documents 400 (a foreign Host, an unparsable body), 500 and 503 (the
 console is starting); the router adds 422 where an operation takes parameters or a body,
@@ -12,10 +13,11 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Response
 from fastapi.dependencies.models import Dependant
 from fastapi.routing import APIRoute
 from fastapi.utils import create_model_field
+from pydantic import BaseModel
 
 from server.api.schemas import ErrorPublic
 
@@ -33,6 +35,14 @@ WHY: dict[int, str] = {
          "lacks the feature",
 }
 ALWAYS = (400, 500, 503)
+
+
+def json_answer(body: BaseModel) -> Response:
+    """`body` as the JSON that FastAPI would send for it as the route's response_model, made
+    in one pass: returned as a model, it is dumped, validated again against the
+    response_model (in a second trip through the thread pool, for a plain route) and
+    dumped once more. The route keeps its response_model for the OpenAPI document."""
+    return Response(body.model_dump_json(), media_type="application/json")
 
 
 def errors(*codes: int) -> dict[int | str, dict[str, Any]]:

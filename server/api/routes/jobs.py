@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, status
+from fastapi import APIRouter, Response, status
 
 from server.api.deps import ConsoleDep, OperatorDep
 from server.api.params import IdPath, LimitQuery, OffsetQuery
-from server.api.responses import errors
+from server.api.responses import errors, json_answer
 from server.api.schemas import JobCreate, JobPublic, JobState, Page
 from server.api.schemas.rigs import RigQuery
 from server.db import jobs as job_store
@@ -29,16 +29,16 @@ def submit_job(request: JobCreate, console: ConsoleDep, operator: OperatorDep) -
 @router.get("", response_model=Page[JobPublic])
 def list_jobs(console: ConsoleDep, state: JobState | None = None,
               offset: OffsetQuery = 0, limit: LimitQuery = 50,
-              rig: RigQuery = None) -> Page[JobPublic]:
+              rig: RigQuery = None) -> Response:
     with console.db.session() as s:
         rows, total = job_store.list_jobs(s, state, offset, limit, rig)
         items = [JobPublic.model_validate(r) for r in rows]
-    return Page[JobPublic](items=items, total=total, offset=offset, limit=limit)
+    return json_answer(Page[JobPublic](items=items, total=total, offset=offset, limit=limit))
 
 
 @router.get("/{job_id}", response_model=JobPublic, responses=errors(404))
-def get_job(job_id: IdPath, console: ConsoleDep) -> JobPublic:
-    return job_public(console, job_id)
+def get_job(job_id: IdPath, console: ConsoleDep) -> Response:
+    return json_answer(job_public(console, job_id))
 
 
 @router.post("/{job_id}/cancel", response_model=JobPublic, responses=errors(404, 409))

@@ -15,7 +15,7 @@ from fastapi.responses import Response
 from controllers.phantom import Phantom, load_phantom
 from server.api.deps import ConsoleDep
 from server.api.params import ExperimentQuery, IdPath, LimitQuery, OffsetQuery
-from server.api.responses import errors
+from server.api.responses import errors, json_answer
 from server.api.schemas import Page, PosePublic, TrialDetail, TrialPublic, TrialSamplePublic
 from server.api.schemas.common import DB_INT_MAX, ControllerName, JobState
 from server.api.schemas.rigs import RigQuery
@@ -124,12 +124,12 @@ def _pair(values: list[Any] | None) -> list[Any]:
 
 @router.get("", response_model=Page[TrialPublic])
 def list_trials(console: ConsoleDep, where: FilterDep, sort: SortDep,
-                offset: OffsetQuery = 0, limit: LimitQuery = 50) -> Page[TrialPublic]:
+                offset: OffsetQuery = 0, limit: LimitQuery = 50) -> Response:
     """Newest first unless `sort` says otherwise."""
     with console.db.session() as s:
         rows, total = trial_store.list_trials(s, where, offset, limit, sort)
         items = [trial_public(r) for r in rows]
-    return Page[TrialPublic](items=items, total=total, offset=offset, limit=limit)
+    return json_answer(Page[TrialPublic](items=items, total=total, offset=offset, limit=limit))
 
 
 @router.get("/export.csv", response_class=Response,
@@ -147,12 +147,12 @@ def _csv_value(value: Any) -> Any:
 
 
 @router.get("/{trial_id}", response_model=TrialDetail, responses=errors(404))
-def get_trial(trial_id: IdPath, console: ConsoleDep) -> TrialDetail:
+def get_trial(trial_id: IdPath, console: ConsoleDep) -> Response:
     """One trial with its commanded and measured pressures, predicted and measured poses."""
     with console.db.session() as s:
         row = trial_store.get_trial(s, trial_id, with_samples=True)
-        return TrialDetail(**_trial_fields(row), provenance=row.provenance,
-                           samples=[sample_public(x) for x in row.samples])
+        return json_answer(TrialDetail(**_trial_fields(row), provenance=row.provenance,
+                                       samples=[sample_public(x) for x in row.samples]))
 
 
 @router.get("/{trial_id}/samples.csv", response_class=Response,
