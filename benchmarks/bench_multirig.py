@@ -52,6 +52,7 @@ POLL_S = 0.05
 STREAM_EVENTS = ("job", "sample", "trial", "estop")
 NEAREST = re.compile(r"nearest reachable point is \(([-\d.]+), ([-\d.]+)\) mm")
 MID_PRESSURES = (0.25, 0.75)  # targets: where both chambers were in this part of their range
+ROUTE_IDS = re.compile(r"/\d+")
 REFUSED = "UnreachableTargetError"  # outside the model's own workspace: the job fails early
 
 
@@ -81,6 +82,7 @@ class Report:
     requests: int = 0
     errors: list[str] = field(default_factory=list)
     latencies_ms: list[float] = field(default_factory=list)
+    kinds: list[str] = field(default_factory=list)  # each request's route, beside its latency
     max_state_gap_s: float = 0.0
     jobs: dict[str, int] = field(default_factory=dict)
     refused: dict[str, int] = field(default_factory=lambda: defaultdict(int))
@@ -94,6 +96,13 @@ class Report:
     def percentile_ms(self, q: float) -> float:
         return float(np.percentile(self.latencies_ms, q)) if self.latencies_ms else float("nan")
 
+    def slowest(self) -> str:
+        """How the requests slower than p99 divide among the routes."""
+        p99 = self.percentile_ms(99)
+        slow = Counter(k for k, ms in zip(self.kinds, self.latencies_ms, strict=True)
+                       if ms > p99)
+        return ", ".join(f"{n} {kind}" for kind, n in slow.most_common()) or "none"
+
     def lines(self) -> list[str]:
         per_rig = ", ".join(f"{rig}: {self.jobs.get(rig, 0)} jobs, warm-up included "
                             f"({self.refused[rig]} load targets refused by the model), "
@@ -104,6 +113,7 @@ class Report:
             + (f" (first: {self.errors[0]})" if self.errors else ""),
             f"latency p50 {self.percentile_ms(50):.0f} ms, p99 {self.percentile_ms(99):.0f} ms,"
             f" max {max(self.latencies_ms, default=float('nan')):.0f} ms",
+            f"slowest 1 %, by route: {self.slowest()}",
             f"largest gap between SSE state events {self.max_state_gap_s:.2f} s",
             *(f"streams on {rig}: {seen}" for rig, seen in self.stream_events.items()),
             per_rig,
@@ -290,6 +300,8 @@ class Load:
         finally:
             self.report.requests += 1
         self.report.latencies_ms.append(1e3 * (time.perf_counter() - started))
+        self.report.kinds.append(f"{method} {ROUTE_IDS.sub('/{id}', url.partition('?')[0])}"
+                                 + ("?" if "?" in url else ""))
         if r.status_code >= 500 or (r.status_code >= 400 and r.status_code not in (409,)):
             self.report.errors.append(f"{method} {url}: {r.status_code} {r.text[:200]}")
         return r
