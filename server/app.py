@@ -432,10 +432,6 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
     install_error_handlers(app)
     app.include_router(api_router, prefix=API_PREFIX)
     install_docs(app, DOCS_URL, OPENAPI_URL, title)
-    if settings.cors_origins:
-        app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
-                           allow_methods=["GET", "POST", "DELETE"],
-                           allow_headers=["Authorization", "Content-Type"])
     estop_paths = frozenset({f"{API_PREFIX}/estop"})
     app.add_middleware(AdmissionMiddleware, limit=settings.api_concurrency,
                        exempt=estop_paths | {f"{API_PREFIX}/health"})
@@ -444,6 +440,10 @@ def create_app(settings: Settings | None = None, *, open_rig: RigOpener = open_c
 
         app.add_middleware(ReadCacheMiddleware, rules=read_cache_rules(
             lambda: getattr(app.state, "console", None)))
+    if settings.cors_origins:  # outside the cache: each answer gets its own origin's headers
+        app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
+                           allow_methods=["GET", "POST", "DELETE"],
+                           allow_headers=["Authorization", "Content-Type"])
     # Outermost but one: a foreign Host or a change from a foreign page never reaches the
     # app.
     app.add_middleware(ExposureMiddleware, policy=ExposurePolicy.from_settings(settings),

@@ -76,8 +76,9 @@ class ReadCacheMiddleware:
         if entry is None:
             await self._answer_and_keep(scope, receive, send, key, token)
             return
-        await send(entry.start)
-        await send(entry.body)
+        # Copies: a middleware outside (CORS) adds its headers to the message it is sent
+        await send({**entry.start, "headers": list(entry.start["headers"])})
+        await send(dict(entry.body))
 
     async def _built_by_another(self, key: tuple[str, bytes], token: Hashable
                                 ) -> _Entry | None:
@@ -108,7 +109,8 @@ class ReadCacheMiddleware:
         async def keep(message: dict[str, Any]) -> None:
             nonlocal start, size
             if message["type"] == "http.response.start":
-                start = message if message["status"] == 200 else None
+                start = None if message["status"] != 200 else {
+                    **message, "headers": list(message["headers"])}  # as the app sent it
             elif message["type"] == "http.response.body" and start is not None:
                 chunks.append(message.get("body", b""))
                 size += len(chunks[-1])

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
-from server_fakes import Console
+from server_fakes import Console, running_console
 from sqlalchemy import event
 from sqlalchemy.orm import Session
 
@@ -160,3 +160,13 @@ def test_the_cache_is_on_only_for_a_store_this_console_alone_writes(
         tmp_path, url: str, setting: bool | None, enabled: bool) -> None:
     settings = Settings(data_dir=tmp_path, database_url=url, read_cache=setting)
     assert settings.read_cache_enabled is enabled
+
+
+def test_a_kept_answer_carries_each_origins_own_cors_headers(tmp_path) -> None:
+    origins = ("http://dash-a.lab:8080", "http://dash-b.lab:8080")
+    with running_console(tmp_path, cors_origins=origins) as console:
+        for origin in (*origins, *origins):
+            r = console.client.get(f"{API}/jobs?limit=20", headers={"Origin": origin})
+            assert r.headers["access-control-allow-origin"] == origin
+        assert "access-control-allow-origin" not in console.client.get(
+            f"{API}/jobs?limit=20").headers
