@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import json
 import os
 import re
@@ -439,6 +440,11 @@ async def drive(consoles: list[ConsoleProcess], mix: LoadMix, database_url: str,
                                                    load.warmup[c.rig]) for c in consoles))
         targets = {c.rig: t for c, t in zip(consoles, confirmed, strict=True)}
         phase("warm-up")
+        # What the set-up left (numpy, the store, the dataset) out of the collector's full
+        # passes: they stopped all the clients at once for 60 to 240 ms each at load 7
+        # (docs/benchmarks.md), which the readers' latencies then counted.
+        gc.collect()
+        gc.freeze()
         done = asyncio.Event()
         n = len(consoles)
         streams = []
@@ -458,6 +464,7 @@ async def drive(consoles: list[ConsoleProcess], mix: LoadMix, database_url: str,
         await asyncio.sleep(mix.duration_s)
         load.stop.set()
         await asyncio.gather(*workers)
+        gc.unfreeze()
         phase("load")
         for rig, job_ids in load.accepted.items():
             for job_id in job_ids:
