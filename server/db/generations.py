@@ -2,8 +2,9 @@
 so that a cached read can tell, in a few dictionary look-ups, that nothing it was built from
 has changed since.
 
-Keys: a table's name (``"trials"``, ``"jobs"``) for any row of it inserted or changed; the
-samples of one trial (:func:`samples_key`) for a sample written to it; and :data:`ANY` for
+Keys: a table's name (``"trials"``, ``"jobs"``) for any row of it inserted or changed, and
+the row's own (:func:`row_key`, ``"jobs/7"``) for that row; the samples of one trial
+(:func:`samples_key`) for a sample written to it; and :data:`ANY` for
 what may change rows out of the ORM's sight: any delete (the database's ``ON DELETE SET
 NULL`` and ``CASCADE`` rewrite other tables) and any bulk ``UPDATE``/``INSERT``/``DELETE``
 statement. A counter moves only after the commit (a read that starts after it sees the new
@@ -30,8 +31,12 @@ ANY = "*"
 TOUCHED = "touched_generations"  # Session.info: the keys its uncommitted writes touch
 
 
+def row_key(table: str, row_id: int) -> str:
+    return f"{table}/{row_id}"
+
+
 def samples_key(trial_id: int) -> str:
-    return f"trials/{trial_id}/samples"
+    return f"{row_key('trials', trial_id)}/samples"
 
 
 class WriteGenerations:
@@ -70,7 +75,7 @@ def _touched(session: Session) -> set[str]:
 def _note_flush(session: Session, _context: Any) -> None:
     touched = _touched(session)
     for row in (*session.new, *session.dirty):
-        touched.add(row.__tablename__)
+        touched.update((row.__tablename__, row_key(row.__tablename__, row.id)))
         if isinstance(row, TrialSampleRow):
             touched.add(samples_key(row.trial_id))
     if session.deleted:

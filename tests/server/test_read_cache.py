@@ -13,6 +13,7 @@ from server_fakes import Console, running_console
 from sqlalchemy import event
 from sqlalchemy.orm import Session
 
+from server.db import jobs as job_store
 from server.db import trials as trial_store
 from server.db.generations import ANY
 from server.db.tables import TrialRow
@@ -105,14 +106,34 @@ def test_a_running_trials_next_sample_is_in_its_next_answers(console_app: Consol
     assert [r for r in reads if "INSERT" not in r] == []
 
 
-def test_a_finished_trial_and_a_job_change_are_seen(console_app: Console) -> None:
-    trial_id = make_trial(console_app)
+def test_a_finished_trial_is_seen_and_leaves_the_others_cached(console_app: Console) -> None:
+    trial_id, other = make_trial(console_app), make_trial(console_app)
     assert console_app.client.get(f"{API}/trials/{trial_id}").json()["status"] == "running"
-    with console_app.state.db.session() as s:
-        trial_store.finish_trial(s, trial_id, status="failed", error="stopped")
+    console_app.client.get(f"{API}/trials/{other}")
+    with store_reads(console_app, "trials") as reads:
+        with console_app.state.db.session() as s:
+            trial_store.finish_trial(s, trial_id, status="failed", error="stopped")
+        assert console_app.client.get(f"{API}/trials/{other}").json()["status"] == "running"
+    assert [r for r in reads if r.lstrip().startswith("SELECT")
+            and "trial_samples" not in r] == [reads[0]]  # the finish's own read of its row
     assert console_app.client.get(f"{API}/trials/{trial_id}").json()["status"] == "failed"
     listed = console_app.client.get(f"{API}/trials?status=failed").json()["items"]
     assert [t["id"] for t in listed] == [trial_id]
+
+
+def test_a_jobs_progress_is_seen_and_leaves_other_jobs_cached(ready) -> None:
+    console, _, _ = ready
+    first, second = (console.wait_job(console.submit())["id"] for _ in range(2))
+    assert console.client.get(f"{API}/jobs/{first}").json()["message"] != "halfway"
+    console.client.get(f"{API}/jobs/{second}")
+    with store_reads(console, "jobs") as reads:
+        with console.state.db.session() as s:
+            job_store.update_job(s, first, progress=0.5, message="halfway")
+        assert console.client.get(f"{API}/jobs/{second}").json()["id"] == second
+    assert len([r for r in reads if r.lstrip().startswith("SELECT")]) == 1  # the update's
+    assert console.client.get(f"{API}/jobs/{first}").json()["message"] == "halfway"
+    listed = console.client.get(f"{API}/jobs?limit=20").json()["items"]
+    assert {j["id"]: j["message"] for j in listed}[first] == "halfway"
 
 
 def test_a_write_that_rolls_back_keeps_the_cache(console_app: Console) -> None:
