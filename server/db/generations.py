@@ -75,7 +75,9 @@ def _touched(session: Session) -> set[str]:
 def _note_flush(session: Session, _context: Any) -> None:
     touched = _touched(session)
     for row in (*session.new, *session.dirty):
-        touched.update((row.__tablename__, row_key(row.__tablename__, row.id)))
+        touched.add(row.__tablename__)
+        if getattr(row, "id", None) is not None:  # a table keyed by `id` (all of them today)
+            touched.add(row_key(row.__tablename__, row.id))
         if isinstance(row, TrialSampleRow):
             touched.add(samples_key(row.trial_id))
     if session.deleted:
