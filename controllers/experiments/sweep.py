@@ -31,8 +31,14 @@ TRAIN_VARIANTS: dict[str, dict[str, Any]] = {
     "d1": {"delays": 1, "monomial_degree": 2},
     "d2": {"delays": 2, "monomial_degree": 2},
     "d4": {"delays": 4, "monomial_degree": 2},
+    "d2-u2400": {"delays": 2, "monomial_degree": 2, "max_updates": 2400},
+    "d2-u3600": {"delays": 2, "monomial_degree": 2, "max_updates": 3600},
+    "d2-r40": {"delays": 2, "monomial_degree": 2, "horizon": 40},
+    "d2-e60": {"delays": 2, "monomial_degree": 2, "max_epochs": 60},
 }
-"""Training overrides of the ``fast`` preset: delays of x and u (MBKM's degree with them)."""
+"""Training overrides of the ``fast`` preset: delays of x and u (MBKM's degree with them),
+a larger update budget (``-u``: the preset's is 1,200), a longer R-step loss (``-r``) or
+the earlier epoch budget (``-e60``: 60 passes, 720 updates on the paper's 2,586 samples)."""
 
 CONTROL_VARIANTS: dict[str, tuple[MPCSettings, Approach]] = {
     "lift": (PAPER_MPC, NO_APPROACH),

@@ -31,3 +31,17 @@ def test_the_sweep_runs_each_variant_on_the_dataset_rig_and_the_same_targets(tmp
                       (tmp_path / "sweep" / name / "attempts.csv").read_text().splitlines()[1:]]
                for name in ("d0-lift", "d1-eq")}
     np.testing.assert_allclose(targets["d0-lift"], targets["d1-eq"], atol=0.5)
+
+
+def test_every_training_variant_is_a_valid_fast_config_with_its_named_budget() -> None:
+    from controllers.experiments.sweep import TRAIN_VARIANTS
+    from controllers.training.config import PRESETS, resolve_config
+
+    configs = {name: resolve_config("fast", **o) for name, o in TRAIN_VARIANTS.items()}
+    assert configs["d2"].max_updates == PRESETS["fast"].max_updates == 1200
+    assert configs["d2-u2400"].max_updates == 2400
+    assert configs["d2-u3600"].max_updates == 3600
+    assert configs["d2-r40"].horizon == 40
+    # an epoch budget clears the preset's update budget
+    assert configs["d2-e60"].max_updates is None and configs["d2-e60"].max_epochs == 60
+    assert all(c.delays == 2 for n, c in configs.items() if n.startswith("d2"))
