@@ -149,8 +149,10 @@ class ImageGuard:
 NO_GUARD = ImageGuard()
 PLAN_MISS_GUARD = ImageGuard(max_plan_miss_mm=2.0)
 """The guard on the re-plan's miss of its aim (docs/control.md: the criterion and its bound)."""
-DEFAULT_GUARD = PLAN_MISS_GUARD
-"""The image guard every trial uses unless told otherwise (docs/control.md says why)."""
+DEFAULT_GUARD = NO_GUARD
+"""The image guard every trial uses unless told otherwise: none, since on the selection seeds
+(10, 11; MBKM at k = 8) the plan-miss guard cost 0.65 to 1.4 mm of mean error and still let
+attempts end over 3 mm worse than their open-loop twins (docs/results.md)."""
 
 NO_APPROACH = Approach()
 DEFAULT_APPROACH = NO_APPROACH

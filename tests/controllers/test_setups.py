@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from controllers.control import DEFAULT_APPROACH, DEFAULT_GUARD, NO_GUARD
+from controllers.control import DEFAULT_APPROACH, DEFAULT_GUARD, NO_GUARD, PLAN_MISS_GUARD
 from controllers.experiments.exp1 import Exp1Config
 from controllers.experiments.setups import SETUPS, setup_named
 from controllers.mpc import PAPER_MPC, MPCSettings
@@ -26,7 +26,7 @@ def test_the_console_runs_the_default_setup() -> None:
     # what measured best on the selection seeds (docs/results.md)
     assert resolve_config(default.preset).delays == 2
     assert MPCSettings().target == "equilibrium" and not MPCSettings().monotone
-    assert DEFAULT_GUARD.max_plan_miss_mm == 2.0
+    assert DEFAULT_GUARD == NO_GUARD and PLAN_MISS_GUARD.max_plan_miss_mm == 2.0
 
 
 def test_the_paper_setup_is_the_paper_faithful_one() -> None:
