@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from controllers.control import METHOD_KINDS, NO_APPROACH, Approach, build_controller
+from controllers.control.ensemble import EnsembleController
 from controllers.experiments.exp1 import Exp1Config, run_exp1
 from controllers.experiments.provenance import check_same_rig
 from controllers.mpc import PAPER_MPC, MPCSettings
@@ -35,10 +36,19 @@ TRAIN_VARIANTS: dict[str, dict[str, Any]] = {
     "d2-u3600": {"delays": 2, "monomial_degree": 2, "max_updates": 3600},
     "d2-r40": {"delays": 2, "monomial_degree": 2, "horizon": 40},
     "d2-e60": {"delays": 2, "monomial_degree": 2, "max_epochs": 60},
+    "d2-ens3": {"delays": 2, "monomial_degree": 2},
 }
 """Training overrides of the ``fast`` preset: delays of x and u (MBKM's degree with them),
 a larger update budget (``-u``: the preset's is 1,200), a longer R-step loss (``-r``) or
-the earlier epoch budget (``-e60``: 60 passes, 720 updates on the paper's 2,586 samples)."""
+the earlier epoch budget (``-e60``: 60 passes, 720 updates on the paper's 2,586 samples).
+``-ensN`` trains N models per method (training seeds s, s + 1, ...) and plans with their
+mean (controllers/control/ensemble.py)."""
+
+
+def ensemble_size(variant: str) -> int:
+    """How many models a training variant trains per method (``-ensN``; 1 otherwise)."""
+    _, _, tail = variant.rpartition("-ens")
+    return int(tail) if tail.isdigit() else 1
 
 CONTROL_VARIANTS: dict[str, tuple[MPCSettings, Approach]] = {
     "lift": (PAPER_MPC, NO_APPROACH),
@@ -66,16 +76,19 @@ def sweep(folder: Path, train: list[str], control: list[str], methods: list[str]
     with open_session(rig) as session, session.claim("sweep"):
         check_same_rig(dataset, session.provenance(), f"dataset {folder}")
         for t in train:
-            models = {m: train_model(METHOD_KINDS[m], dataset, preset="fast", seed=seed,
-                                     state_columns=("x_mm", "y_mm"), **TRAIN_VARIANTS[t])[0]
+            models = {m: [train_model(METHOD_KINDS[m], dataset, preset="fast", seed=seed + i,
+                                      state_columns=("x_mm", "y_mm"), **TRAIN_VARIANTS[t])[0]
+                          for i in range(ensemble_size(t))]
                       for m in methods}
             for c in control:
                 settings, approach = CONTROL_VARIANTS[c]
-                controllers = {
-                    m: build_controller(m, model, session.limits,
-                                        session.config.control_period_s,
-                                        **({} if m == "pcc" else {"settings": settings}))
-                    for m, model in models.items()}
+                controllers = {}
+                for m, members in models.items():
+                    built = [build_controller(m, model, session.limits,
+                                              session.config.control_period_s,
+                                              **({} if m == "pcc" else {"settings": settings}))
+                             for model in members]
+                    controllers[m] = built[0] if len(built) == 1 else EnsembleController(built)
                 config = Exp1Config(n_targets=n_targets, seed=seed, approach=approach)
                 outcome = run_exp1(session, controllers, out_dir / f"{t}-{c}", config)
                 for m in methods:

@@ -45,3 +45,10 @@ def test_every_training_variant_is_a_valid_fast_config_with_its_named_budget() -
     # an epoch budget clears the preset's update budget
     assert configs["d2-e60"].max_updates is None and configs["d2-e60"].max_epochs == 60
     assert all(c.delays == 2 for n, c in configs.items() if n.startswith("d2"))
+
+
+def test_an_ensemble_variant_names_its_size() -> None:
+    from controllers.experiments.sweep import TRAIN_VARIANTS, ensemble_size
+
+    assert ensemble_size("d2-ens3") == 3 and "d2-ens3" in TRAIN_VARIANTS
+    assert ensemble_size("d2") == ensemble_size("d2-u2400") == 1
