@@ -26,13 +26,26 @@ from hardware.errors import ConfigError
 
 @dataclass(frozen=True)
 class Setup:
-    """Training preset and overrides, MPC settings, the final approach and the image guard."""
+    """Training preset and overrides, MPC settings, the final approach, the image guard and
+    the ensemble size."""
 
     preset: str = "fast"
     train_overrides: dict[str, Any] = field(default_factory=dict)
     mpc: MPCSettings = field(default_factory=MPCSettings)
     approach: Approach = DEFAULT_APPROACH
     guard: ImageGuard = DEFAULT_GUARD
+    ensemble: int = 1
+    """Models per neural method (NNKM, LNKM), trained with seeds s, s + 1, ...; the plan is
+    their mean (controllers/control/ensemble.py). The linear fits and PCC are deterministic
+    in the data, so they get one."""
+
+    def __post_init__(self) -> None:
+        if self.ensemble < 1:
+            raise ConfigError(f"an ensemble has at least 1 model, got {self.ensemble}")
+
+    def members_of(self, method: str) -> int:
+        """How many models `method` trains: the ensemble for NNKM and LNKM, else 1."""
+        return self.ensemble if method in ("nnkm", "lnkm") else 1
 
     def with_overrides(self, *, train: dict[str, Any] | None = None,
                        mpc: dict[str, Any] | None = None, approach: Approach | None = None,

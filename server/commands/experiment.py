@@ -40,6 +40,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         "(default: the setup's)")
     parser.add_argument("--delays", type=int, default=None,
                         help="delay coordinates of x and u for the lifted models")
+    parser.add_argument("--ensemble", type=int, default=None,
+                        help="models per NINK/LINK method, trained with seeds s, s + 1, ...; "
+                        "the plan is their mean (default: the setup's)")
     parser.add_argument("--out", type=Path, default=None, help="report folder "
                         "(default data/experiments/<exp>)")
     parser.add_argument("--seed", type=int, default=0,
@@ -99,11 +102,14 @@ def chosen_setup(args: argparse.Namespace):
     setup = setup.with_overrides(train=train, mpc=mpc, approach=approach, guard=guard)
     if args.preset is not None:
         setup = replace(setup, preset=args.preset)
+    if args.ensemble is not None:
+        setup = replace(setup, ensemble=args.ensemble)
     return setup
 
 
 def run(args: argparse.Namespace) -> int:
     from controllers.control import METHOD_KINDS, METHODS, build_controller
+    from controllers.control.ensemble import EnsembleController
     from controllers.experiments import (
         Exp1Config,
         Exp2Config,
@@ -146,13 +152,19 @@ def run(args: argparse.Namespace) -> int:
         check_same_rig(dataset, session.provenance(), f"dataset {args.dataset}")
         controllers = {}
         for method in methods:
-            model, report = train_model(METHOD_KINDS[method], dataset, preset=setup.preset,
-                                        seed=args.seed, state_columns=columns,
-                                        device=args.device, **setup.train_overrides)
-            print(f"trained {method} ({METHOD_KINDS[method]}) in {report.wall_time_s:.1f} s")
-            options = {} if method == "pcc" else {"settings": setup.mpc}
-            controllers[method] = build_controller(method, model, session.limits,
-                                                   session.config.control_period_s, **options)
+            members = []
+            for i in range(setup.members_of(method)):
+                model, report = train_model(METHOD_KINDS[method], dataset,
+                                            preset=setup.preset, seed=args.seed + i,
+                                            state_columns=columns, device=args.device,
+                                            **setup.train_overrides)
+                print(f"trained {method} ({METHOD_KINDS[method]}, seed {args.seed + i}) in "
+                      f"{report.wall_time_s:.1f} s")
+                options = {} if method == "pcc" else {"settings": setup.mpc}
+                members.append(build_controller(method, model, session.limits,
+                                                session.config.control_period_s, **options))
+            controllers[method] = (members[0] if len(members) == 1
+                                   else EnsembleController(members))
 
         def show(item) -> None:
             r = item.result
