@@ -37,3 +37,14 @@ def test_the_paper_setup_is_the_paper_faithful_one() -> None:
     assert paper.guard == NO_GUARD and not paper.approach.active
     with pytest.raises(ConfigError, match="unknown setup"):
         setup_named("best")
+
+
+def test_an_ensemble_trains_several_models_for_the_neural_methods_only() -> None:
+    from dataclasses import replace
+
+    setup = replace(SETUPS["default"], ensemble=3)
+    assert [setup.members_of(m) for m in ("nnkm", "lnkm", "mbkm", "ssm", "pcc")] == [
+        3, 3, 1, 1, 1]
+    assert SETUPS["default"].members_of("nnkm") == 1
+    with pytest.raises(ConfigError, match="at least 1"):
+        replace(SETUPS["default"], ensemble=0)
