@@ -24,7 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hardware.dataset import Dataset
-from hardware.errors import MarkerNotFoundError
+from hardware.errors import ConfigError, MarkerNotFoundError
 from hardware.pose import STATE_NAMES
 from hardware.session import RigSession
 from hardware.version import software_version
@@ -106,6 +106,29 @@ PROTOCOLS: dict[str, CollectionProtocol] = {
 """Named protocols: ``paper`` reproduces the paper's tables (section IV-B)."""
 DEFAULT_PROTOCOL = "paper"
 """What ``catheter collect`` uses unless told otherwise."""
+
+TRIAL_SETS: dict[str, tuple[int, ...]] = {
+    "paper": (500, 500, 500, 500, 586),
+    "paper3x": (500,) * 14 + (586,),
+}
+"""Named trial sizes: ``paper`` is the paper's 2,586 samples (the console's first start
+collects these); ``paper3x`` is three times as many samples in trials of the same length
+(7,586), which measured better open loop on the selection seeds (docs/results.md). The last
+trial is always the held-out one, the one before it the validation trial."""
+
+
+def trial_sizes_of(spec: str) -> tuple[int, ...]:
+    """A named trial set (TRIAL_SETS) or comma-separated samples per trial."""
+    if spec in TRIAL_SETS:
+        return TRIAL_SETS[spec]
+    try:
+        sizes = tuple(int(s) for s in spec.split(",") if s.strip())
+    except ValueError:
+        raise ConfigError(f"trials must be one of {sorted(TRIAL_SETS)} or comma-separated "
+                          f"sample counts, got {spec!r}") from None
+    if not sizes:
+        raise ConfigError("trials must name at least one trial")
+    return sizes
 
 
 class CollectionInterruptedError(MarkerNotFoundError):

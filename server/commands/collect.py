@@ -9,9 +9,11 @@ from pathlib import Path
 from hardware.collect import (
     DEFAULT_PROTOCOL,
     PROTOCOLS,
+    TRIAL_SETS,
     CollectionInterruptedError,
     CollectionProtocol,
     collect_dataset,
+    trial_sizes_of,
 )
 from hardware.session import RigConfig, open_session
 
@@ -27,8 +29,10 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="collection protocol: 'paper' is the paper's random walk "
                              "(reproduces its tables); the others add holds "
                              f"(default {DEFAULT_PROTOCOL}, docs/models.md)")
-    parser.add_argument("--trials", default="500,500,500,500,586",
-                        help="comma-separated samples per trial (paper: 500,500,500,500,586)")
+    parser.add_argument("--trials", default="paper",
+                        help=f"samples per trial: one of {sorted(TRIAL_SETS)} (paper: "
+                        "500,500,500,500,586; paper3x: 14 x 500 + 586) or comma-separated "
+                        "counts")
     parser.add_argument("--serial-port", default=None, help="collect from the real rig")
     parser.add_argument("--camera", default=None, help="camera index or path (real rig)")
     parser.add_argument("--calibration", type=Path, default=None,
@@ -38,7 +42,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    sizes = tuple(int(s) for s in args.trials.split(",") if s.strip())
+    sizes = trial_sizes_of(args.trials)
     protocol = CollectionProtocol(**{**PROTOCOLS[args.protocol].model_dump(),
                                      "trial_sizes": sizes})
     config = rig_config_from_args(args)

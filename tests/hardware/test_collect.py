@@ -146,3 +146,17 @@ def test_cli_collects_with_a_plant_config(tmp_path: Path, capsys) -> None:
     assert loaded.n_samples == 7
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["rig"]["plant_config_hash"] == load_plant_config(example).config_hash()
+
+
+def test_named_trial_sets_and_counts_give_the_trial_sizes() -> None:
+    from hardware.collect import trial_sizes_of
+    from hardware.errors import ConfigError
+
+    assert trial_sizes_of("paper") == CollectionProtocol().trial_sizes
+    long = trial_sizes_of("paper3x")
+    assert len(long) == 15 and sum(long) == 7586 and long[-1] == 586
+    assert trial_sizes_of("60, 60,80") == (60, 60, 80)
+    with pytest.raises(ConfigError, match="paper3x"):
+        trial_sizes_of("long")
+    with pytest.raises(ConfigError, match="at least one"):
+        trial_sizes_of(" , ")
