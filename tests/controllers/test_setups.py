@@ -48,3 +48,17 @@ def test_an_ensemble_trains_several_models_for_the_neural_methods_only() -> None
     assert SETUPS["default"].members_of("nnkm") == 1
     with pytest.raises(ConfigError, match="at least 1"):
         replace(SETUPS["default"], ensemble=0)
+
+
+def test_the_experiment_command_line_picks_the_ensemble_and_the_guard() -> None:
+    import argparse
+
+    from server.commands.experiment import chosen_setup, register
+
+    parser = argparse.ArgumentParser()
+    register(parser)
+    plain = chosen_setup(parser.parse_args(["exp1", "--dataset", "d"]))
+    assert plain.ensemble == 1 and plain.guard == NO_GUARD
+    chosen = chosen_setup(parser.parse_args(["exp1", "--dataset", "d", "--ensemble", "3",
+                                             "--guard"]))
+    assert chosen.ensemble == 3 and chosen.guard == PLAN_MISS_GUARD
