@@ -4,7 +4,10 @@
 paper's protocol and control: open loop, the MPC cost of eq. 13, no memory, no guard; the
 ``fast`` training preset). ``default`` is the configuration that measured best on the
 selection seeds (docs/results.md says how it was chosen); the console uses the same
-defaults. Command-line options override single parts of a setup.
+defaults. The data is not part of a setup: the experiments' tables use three times the
+paper's samples (``catheter collect --trials paper3x``), which measured best, while the
+console's first start collects the paper's 2,586 (docs/results.md says what that costs).
+Command-line options override single parts of a setup.
 """
 
 from __future__ import annotations
