@@ -19,7 +19,7 @@ controllers.training.synthetic with the paper's trial sizes, labelled SYNTHETIC.
 
 The datasets of docs/models.md "Training at scale":
 
-    catheter collect --seed 0 --out /tmp/tr/default           # the default, 2,586 samples
+    catheter collect --seed 0 --trials paper --out /tmp/tr/default  # the paper's 2,586 samples
     catheter collect --seed 0 --out /tmp/tr/sim45k \\
         --trials $(python -c "print(','.join(['2660'] * 17))")  # 45,220 simulated samples
     python -m benchmarks.hysteresis_arm_csv --csv /tmp/tr/arm.csv \\

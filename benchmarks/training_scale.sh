@@ -19,7 +19,7 @@ step() {
 }
 
 # Data: the default collection, 17 simulated trials of 2,660 samples, the 3-input CSV.
-[ -f "$OUT/default/manifest.json" ] || step collect_default .venv/bin/catheter collect --seed 0 --out "$OUT/default"
+[ -f "$OUT/default/manifest.json" ] || step collect_default .venv/bin/catheter collect --seed 0 --trials paper --out "$OUT/default"
 [ -f "$OUT/sim45k/manifest.json" ] || step collect_sim45k .venv/bin/catheter collect --seed 0 \
     --out "$OUT/sim45k" --trials "$($PY -c "print(','.join(['2660'] * 17))")"
 [ -f "$OUT/arm/manifest.json" ] || step arm_csv $PY -m benchmarks.hysteresis_arm_csv \

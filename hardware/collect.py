@@ -111,10 +111,14 @@ TRIAL_SETS: dict[str, tuple[int, ...]] = {
     "paper": (500, 500, 500, 500, 586),
     "paper3x": (500,) * 14 + (586,),
 }
-"""Named trial sizes: ``paper`` is the paper's 2,586 samples (the console's first start
-collects these); ``paper3x`` is three times as many samples in trials of the same length
-(7,586), which measured better open loop on the selection seeds (docs/results.md). The last
-trial is always the held-out one, the one before it the validation trial."""
+"""Named trial sizes: ``paper`` is the paper's 2,586 samples (reproduces its tables; the
+console's first start collects these, for a start within a minute); ``paper3x`` is three
+times as many samples in trials of the same length (7,586), which measured better open loop
+on the selection seeds (docs/results.md). The last trial is always the held-out one, the one
+before it the validation trial."""
+DEFAULT_TRIAL_SET = "paper3x"
+"""What ``catheter collect`` and a collection job take unless told otherwise: the set that
+measured best (at 2 Hz on the real rig, 63 minutes against the paper's 22)."""
 
 
 def trial_sizes_of(spec: str) -> tuple[int, ...]:

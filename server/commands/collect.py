@@ -8,6 +8,7 @@ from pathlib import Path
 
 from hardware.collect import (
     DEFAULT_PROTOCOL,
+    DEFAULT_TRIAL_SET,
     PROTOCOLS,
     TRIAL_SETS,
     CollectionInterruptedError,
@@ -29,10 +30,11 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="collection protocol: 'paper' is the paper's random walk "
                              "(reproduces its tables); the others add holds "
                              f"(default {DEFAULT_PROTOCOL}, docs/models.md)")
-    parser.add_argument("--trials", default="paper",
+    parser.add_argument("--trials", default=DEFAULT_TRIAL_SET,
                         help=f"samples per trial: one of {sorted(TRIAL_SETS)} (paper: "
-                        "500,500,500,500,586; paper3x: 14 x 500 + 586) or comma-separated "
-                        "counts")
+                        "500,500,500,500,586, reproduces the paper's tables; paper3x: "
+                        f"14 x 500 + 586) or comma-separated counts (default "
+                        f"{DEFAULT_TRIAL_SET}, docs/results.md)")
     parser.add_argument("--serial-port", default=None, help="collect from the real rig")
     parser.add_argument("--camera", default=None, help="camera index or path (real rig)")
     parser.add_argument("--calibration", type=Path, default=None,

@@ -160,3 +160,4 @@ def test_named_trial_sets_and_counts_give_the_trial_sizes() -> None:
         trial_sizes_of("long")
     with pytest.raises(ConfigError, match="at least one"):
         trial_sizes_of(" , ")
+

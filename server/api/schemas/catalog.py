@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 from pydantic import Field, model_validator
 
+from hardware.collect import DEFAULT_TRIAL_SET, TRIAL_SETS
 from server.api.schemas.common import (
     ControllerName,
     ModelKind,
@@ -46,9 +47,11 @@ class DatasetCollect(StrictModel):
 
     name: Name | None = None
     trial_sizes: list[Annotated[int, Field(ge=2, le=MAX_TRIAL_SAMPLES)]] = Field(
-        [500, 500, 500, 500, 586], min_length=1, max_length=50,
-        description=f"samples per trial at 2 Hz (paper: 500, 500, 500, 500, 586); each 2 to "
-                    f"{MAX_TRIAL_SAMPLES}, at most {MAX_COLLECT_SAMPLES} in all",
+        list(TRIAL_SETS[DEFAULT_TRIAL_SET]), min_length=1, max_length=50,
+        description=f"samples per trial at 2 Hz; by default {DEFAULT_TRIAL_SET}, fourteen "
+                    f"trials of 500 and one of 586, which measured best (the paper's: 500, "
+                    f"500, 500, 500, 586); each 2 to {MAX_TRIAL_SAMPLES}, at most "
+                    f"{MAX_COLLECT_SAMPLES} in all",
     )
     seed: Seed = 0
 
