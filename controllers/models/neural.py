@@ -26,6 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F  # noqa: N812
 
 from controllers.models.base import (
     BoxScaler,
@@ -44,14 +45,35 @@ DEFAULT_STATE_HIDDEN = (128, 128)
 DEFAULT_INPUT_HIDDEN = (32, 32)
 
 
-def mlp(sizes: Sequence[int]) -> nn.Sequential:
+class MLP(nn.Sequential):
+    """Linear layers with tanh between them (none after the last).
+
+    A Sequential of Linear and Tanh modules (the parameter names and the numpy export see
+    those), whose forward calls ``F.linear`` and ``torch.tanh`` itself: the very operations
+    the modules would run, without a module call each. NINK's rollout calls two networks a
+    step, and the per-module calls were a tenth of a training update (profiled).
+    """
+
+    def __init__(self, *layers: nn.Module) -> None:
+        super().__init__(*layers)
+        # A tuple, not a module attribute: the layers stay registered once, as children.
+        self._linears = tuple(m for m in layers if isinstance(m, nn.Linear))
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        *hidden, last = self._linears
+        for layer in hidden:
+            h = torch.tanh(F.linear(h, layer.weight, layer.bias))
+        return F.linear(h, last.weight, last.bias)
+
+
+def mlp(sizes: Sequence[int]) -> MLP:
     """Linear layers with tanh between them (none after the last)."""
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
         layers.append(nn.Linear(a, b))
         if i < len(sizes) - 2:
             layers.append(nn.Tanh())
-    return nn.Sequential(*layers)
+    return MLP(*layers)
 
 
 class KoopmanNet(nn.Module):

@@ -171,9 +171,8 @@ class _WeightAverage:
 
     def update(self) -> None:
         self.updates += 1
-        with torch.no_grad():
-            for avg, p in zip(self.average, self.params, strict=True):
-                avg.lerp_(p, 1.0 - self.decay)
+        with torch.no_grad():  # one call for all: each tensor gets lerp_'s arithmetic
+            torch._foreach_lerp_(self.average, self.params, 1.0 - self.decay)
 
     def apply(self) -> None:
         """Replace the weights by their (debiased) average for good."""
