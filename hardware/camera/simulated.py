@@ -44,6 +44,8 @@ _NOISE_PAD = 32  # the noise pool is this much larger than a frame; frames take 
 _EMPTY_FRAMES = 8  # finished frames of the empty table that a rendered window is pasted into
 _JPEG_MCU_PX = 16  # JPEG's 4:2:0 coding unit; windows align to it so their blocks match a frame's
 _BOARD_SUPERSAMPLE = 3
+_BOARD_MARGIN = 0.8  # white paper around the squares, in squares
+_BOARD_BAND_ROWS = 32  # canvas rows supersampled at a time
 # Round end caps of the body outline: angles from one side, round the end, to the other.
 _CAP_ANGLES = np.linspace(0.5 * np.pi, -0.5 * np.pi, 9)[1:-1, None]
 _CAP_SIN, _CAP_COS = np.sin(_CAP_ANGLES), np.cos(_CAP_ANGLES)
@@ -466,22 +468,42 @@ def _noise_pool(
 
 
 def _draw_board(canvas: np.ndarray, board: BoardSpec, H_world_to_canvas: np.ndarray) -> None:
-    """Paint the chessboard on the table, anti-aliased by supersampling each canvas pixel."""
-    h, w = canvas.shape[:2]
+    """Paint the chessboard on the table, anti-aliased by supersampling each canvas pixel.
+
+    Only the canvas box around the paper is supersampled, a band of rows at a time: a pixel
+    outside the box keeps the table's value exactly (its paper weight is 0), and each pixel's
+    arithmetic does not depend on the band. The whole canvas's supersamples at once were
+    60 MB arrays, several seconds of the bench's start-up on a loaded machine (measured).
+    """
+    y0, y1, x0, x1 = _paper_box(canvas.shape, board, _BOARD_MARGIN, H_world_to_canvas)
+    H_canvas_to_world = np.linalg.inv(H_world_to_canvas)
+    for top in range(y0, y1, _BOARD_BAND_ROWS):
+        bottom = min(y1, top + _BOARD_BAND_ROWS)
+        table = canvas[top:bottom, x0:x1]
+        weight, value = _board_coverage(board, H_canvas_to_world, top, bottom, x0, x1)
+        blended = table * (1.0 - weight[..., None]) + value[..., None] * weight[..., None]
+        table[:] = np.clip(np.rint(blended), 0, 255).astype(np.uint8)
+
+
+def _board_coverage(board: BoardSpec, H_canvas_to_world: np.ndarray, y0: int, y1: int,
+                    x0: int, x1: int) -> tuple[np.ndarray, np.ndarray]:
+    """(share of each pixel's supersamples on the paper, their mean paper value) for canvas
+    rows y0:y1, columns x0:x1."""
+    h, w = y1 - y0, x1 - x0
     n = _BOARD_SUPERSAMPLE
     offsets = (np.arange(n) + 0.5) / n - 0.5
-    u = (np.arange(w)[:, None] + offsets[None, :]).ravel()
-    v = (np.arange(h)[:, None] + offsets[None, :]).ravel()
+    u = (np.arange(x0, x1)[:, None] + offsets[None, :]).ravel()
+    v = (np.arange(y0, y1)[:, None] + offsets[None, :]).ravel()
     uu, vv = np.meshgrid(u, v)
     pts = np.stack([uu.ravel(), vv.ravel()], axis=1)
-    world = _project(np.linalg.inv(H_world_to_canvas), pts)
+    world = _project(H_canvas_to_world, pts)
     cols, rows = board.inner_corners
+    margin = _BOARD_MARGIN
     # Square indices: (a, b) = (0, 0) is the black square diagonally outside corner (0, 0).
     fa = (world[:, 0] - board.origin_mm[0]) / board.square_mm + 1.0
     fb = (world[:, 1] - board.origin_mm[1]) / board.square_mm + 1.0
     a, b = np.floor(fa), np.floor(fb)
     in_squares = (a >= 0) & (a <= cols) & (b >= 0) & (b <= rows)
-    margin = 0.8  # white paper around the squares, in squares
     on_paper = (
         (fa >= -margin) & (fa <= cols + 1 + margin) & (fb >= -margin) & (fb <= rows + 1 + margin)
     )
@@ -491,8 +513,28 @@ def _draw_board(canvas: np.ndarray, board: BoardSpec, H_world_to_canvas: np.ndar
     value = (paper * on_paper).reshape(h, n, w, n).sum(axis=(1, 3)) / np.maximum(
         on_paper.reshape(h, n, w, n).sum(axis=(1, 3)), 1
     )
-    blended = canvas * (1.0 - weight[..., None]) + value[..., None] * weight[..., None]
-    canvas[:] = np.clip(np.rint(blended), 0, 255).astype(np.uint8)
+    return weight, value
+
+
+def _paper_box(shape: tuple[int, ...], board: BoardSpec, margin: float,
+               H_world_to_canvas: np.ndarray) -> tuple[int, int, int, int]:
+    """Canvas rows y0:y1, columns x0:x1 holding every pixel with a supersample on the paper.
+
+    The paper is a rectangle on the table, its image the quadrilateral of its projected
+    corners; the box is their bounding box plus two pixels (the supersamples' half pixel
+    and rounding), clipped to the canvas.
+    """
+    cols, rows = board.inner_corners
+    a = np.array([-margin, cols + 1 + margin])
+    b = np.array([-margin, rows + 1 + margin])
+    corners_mm = np.array([[board.origin_mm[0] + (fa - 1.0) * board.square_mm,
+                            board.origin_mm[1] + (fb - 1.0) * board.square_mm]
+                           for fa in a for fb in b])
+    corners_px = _project(H_world_to_canvas, corners_mm)
+    h, w = shape[:2]
+    x0, y0 = np.floor(corners_px.min(axis=0)).astype(int) - 2
+    x1, y1 = np.ceil(corners_px.max(axis=0)).astype(int) + 3
+    return max(0, int(y0)), min(h, int(y1)), max(0, int(x0)), min(w, int(x1))
 
 
 def _translation(dx: float, dy: float) -> np.ndarray:

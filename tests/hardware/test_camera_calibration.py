@@ -131,3 +131,20 @@ def test_corner_order_does_not_depend_on_the_detector(camera, reorder):
     grid = corners.reshape(rows, cols, 2)
     expected = _board_order(gray, grid)
     np.testing.assert_array_equal(_board_order(gray, np.ascontiguousarray(grid[reorder])), expected)
+
+
+def test_the_board_drawn_in_bands_over_its_box_equals_the_whole_canvas_drawing(
+        camera, monkeypatch):
+    from hardware.camera import simulated
+
+    board, H = camera.config.board, camera._H_world_to_canvas
+    banded = camera._background.copy()
+    simulated._draw_board(banded, board, H)
+    # The supersampling of every canvas pixel in one go, as the board was drawn before.
+    monkeypatch.setattr(simulated, "_paper_box", lambda shape, *a: (0, shape[0], 0, shape[1]))
+    monkeypatch.setattr(simulated, "_BOARD_BAND_ROWS", 10_000)
+    whole = camera._background.copy()
+    simulated._draw_board(whole, board, H)
+    assert np.array_equal(banded, whole)
+    changed = np.argwhere((whole != camera._background).any(axis=2))
+    assert len(changed) > 10_000  # the board is drawn at all
