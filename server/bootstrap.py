@@ -17,7 +17,8 @@ every experiment. With ``small`` they add about as much training as the defaults
 
 The models are independent, so a toolkit whose ``train_model`` can train many at once
 (``controllers.training.parallel.Trainer``, the console's) trains them in parallel
-processes, one per core; each is registered as it finishes. Any other ``train_model`` (a
+processes, one per core, started before the collection so that their start-up overlaps
+it; each model is registered as it finishes. Any other ``train_model`` (a
 test's fake) trains them one after another.
 """
 
@@ -60,6 +61,20 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
         log.info("real rig: no automatic collection; collect a dataset through the API")
         return
     report = progress or (lambda step, done, total: None)
+    # A toolkit that trains in worker processes starts them before a collection, so that
+    # their start-up (torch's import, seconds each) overlaps it.
+    start_workers = getattr(toolkit.train_model, "start_workers", None)
+    workers = (start_workers() if start_workers is not None and _must_collect(registry)
+               else None)
+    try:
+        _bootstrap(settings, session, registry, toolkit, report, workers)
+    finally:
+        if workers is not None:
+            workers.close()
+
+
+def _bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, toolkit: Any,
+               report: BootstrapProgress, workers: Any) -> None:
     dataset_row = _default_dataset(settings, session, registry, toolkit, report)
     full = tuple(dataset_row.state_columns)
     needed = dict.fromkeys(tuple(spec.state_columns) for spec in toolkit.experiments.values())
@@ -73,7 +88,7 @@ def bootstrap(settings: Settings, session: RigSession, registry: ModelRegistry, 
             if not _register_cached(kind, state_columns, dataset_row, registry, toolkit):
                 missing.append((kind, state_columns))
     if missing:
-        _train_defaults(missing, dataset_row, registry, toolkit, report)
+        _train_defaults(missing, dataset_row, registry, toolkit, report, workers)
 
 
 def states_suffix(state_columns: tuple[str, ...] | None) -> str:
@@ -83,13 +98,23 @@ def states_suffix(state_columns: tuple[str, ...] | None) -> str:
     return "-" + "".join(c.split("_")[0] for c in state_columns)
 
 
+def _must_collect(registry: ModelRegistry) -> bool:
+    """True when this rig has no dataset, recorded or cached: a first start collects."""
+    return not (registry.list_datasets(rig=registry.rig_id)
+                or (_dataset_folder(registry) / MANIFEST_NAME).is_file())
+
+
+def _dataset_folder(registry: ModelRegistry) -> Path:
+    return registry.datasets_dir / registry.rig_scoped_name(DEFAULT_DATASET)
+
+
 def _default_dataset(settings: Settings, session: RigSession, registry: ModelRegistry,
                      toolkit: Any, report: BootstrapProgress) -> DatasetRow:
     rows = registry.list_datasets(rig=registry.rig_id)
     if rows:
         return rows[0]
     name = registry.rig_scoped_name(DEFAULT_DATASET)
-    folder = registry.datasets_dir / name
+    folder = _dataset_folder(registry)
     if (folder / MANIFEST_NAME).is_file():
         log.info("registering the cached dataset %s", folder)
         dataset = Dataset.load(folder)
@@ -126,9 +151,10 @@ def _register_cached(kind: str, state_columns: tuple[str, ...] | None, dataset_r
 
 
 def _train_defaults(missing: list[tuple[str, tuple[str, ...] | None]], dataset_row: DatasetRow,
-                    registry: ModelRegistry, toolkit: Any, report: BootstrapProgress) -> None:
-    """Train the missing default models, in parallel where the toolkit can, and register
-    each as it finishes."""
+                    registry: ModelRegistry, toolkit: Any, report: BootstrapProgress,
+                    workers: Any) -> None:
+    """Train the missing default models, in parallel where the toolkit can (in `workers`
+    when started early), and register each as it finishes."""
     dataset = Dataset.load(registry.artifact_path(dataset_row))
     steps = [f"train {kind}{states_suffix(columns)}" for kind, columns in missing]
     log.info("first start: training %s (preset %s)", ", ".join(s[6:] for s in steps),
@@ -151,7 +177,8 @@ def _train_defaults(missing: list[tuple[str, tuple[str, ...] | None]], dataset_r
 
         jobs = [TrainJob(kind, columns, BOOTSTRAP_SEED, TRAINING_PRESET)
                 for kind, columns in missing]
-        outcomes = train_many(dataset, jobs, on_progress, return_exceptions=True)
+        outcomes = train_many(dataset, jobs, on_progress, return_exceptions=True,
+                              pool=workers)
     else:
         outcomes = ((index, _train_one(toolkit, dataset, kind, columns, index, on_progress))
                     for index, (kind, columns) in enumerate(missing))

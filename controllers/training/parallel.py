@@ -9,6 +9,9 @@ weights differed by 1e-13), and two processes with two BLAS threads each on two 
 the PCC fit's small matrix products up to 100x slower (measured under load). The jobs
 start longest first (neural models before the closed-form fits), so that the short ones
 fill in at the end.
+A :class:`WorkerPool` can be started ahead of its jobs: each worker imports torch and the
+training code as it starts (seconds), which then overlaps the caller's other work (the
+first start's collection).
 Progress comes back through a queue and reaches the caller's callback in the calling
 process, with the job's index.
 """
@@ -64,13 +67,18 @@ Outcome = tuple[Any, TrainReport] | Exception
 
 def train_jobs(dataset: Dataset, jobs: Sequence[TrainJob], processes: int | None = None,
                device: str = "cpu", progress: JobProgress | None = None,
-               return_exceptions: bool = False) -> Iterator[tuple[int, Outcome]]:
+               return_exceptions: bool = False,
+               pool: WorkerPool | None = None) -> Iterator[tuple[int, Outcome]]:
     """Train every job on `dataset`; yields (job index, (model, report)) as each finishes.
 
     ``processes`` None: one per available core, at most one per job; 1 trains the jobs in
-    this process, in order. A job that raises stops the rest, unless ``return_exceptions``:
-    then its exception is yielded in place of its (model, report).
+    this process, in order. ``pool``: train in these started workers instead (the caller
+    closes them). A job that raises stops the rest, unless ``return_exceptions``: then its
+    exception is yielded in place of its (model, report).
     """
+    if pool is not None:
+        yield from pool.run(dataset, jobs, device, progress, return_exceptions)
+        return
     processes = min(processes or available_cores(), len(jobs))
     if processes <= 1:
         for index, job in enumerate(jobs):
@@ -83,18 +91,47 @@ def train_jobs(dataset: Dataset, jobs: Sequence[TrainJob], processes: int | None
                     raise
                 yield index, e
         return
-    context = multiprocessing.get_context("spawn")
-    events = context.Queue()
-    order = sorted(range(len(jobs)), key=lambda i: _START_ORDER.get(jobs[i].kind, 0))
-    with ProcessPoolExecutor(processes, mp_context=context, initializer=_init_worker,
-                             initargs=(events,)) as pool:
-        with _one_thread_in_new_processes():  # the workers start at their first jobs
-            pending: dict[Future, int] = {
-                pool.submit(_run_in_worker, i, dataset, jobs[i], device): i for i in order}
+    with WorkerPool(processes) as own:
+        yield from own.run(dataset, jobs, device, progress, return_exceptions)
+
+
+def start_order(jobs: Sequence[TrainJob]) -> list[int]:
+    """Job indices, longest kind first (neural before closed-form), else in list order."""
+    return sorted(range(len(jobs)), key=lambda i: _START_ORDER.get(jobs[i].kind, 0))
+
+
+class WorkerPool:
+    """Training worker processes (``spawn``), started when the pool is made.
+
+    Each worker imports torch and the training code in its initializer, so a pool made
+    ahead of its jobs does that start-up (seconds a process) while the caller works on.
+    Close it (or use it as a context manager) when done.
+    """
+
+    def __init__(self, processes: int | None = None) -> None:
+        self.processes = processes or available_cores()
+        context = multiprocessing.get_context("spawn")
+        self._events = context.Queue()
+        self._executor = ProcessPoolExecutor(self.processes, mp_context=context,
+                                             initializer=_init_worker,
+                                             initargs=(self._events,))
+        with _one_thread_in_new_processes():
+            # The executor starts a process per submitted task while it has fewer than
+            # `processes`: one no-op task each starts them all now.
+            for _ in range(self.processes):
+                self._executor.submit(int)
+
+    def run(self, dataset: Dataset, jobs: Sequence[TrainJob], device: str = "cpu",
+            progress: JobProgress | None = None,
+            return_exceptions: bool = False) -> Iterator[tuple[int, Outcome]]:
+        """train_jobs on these workers, longest jobs first (:func:`start_order`)."""
+        pending: dict[Future, int] = {
+            self._executor.submit(_run_in_worker, i, dataset, jobs[i], device): i
+            for i in start_order(jobs)}
         try:
             while pending:
                 done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
-                _forward(events, progress)
+                _forward(self._events, progress)
                 for future in done:
                     index = pending.pop(future)
                     error = future.exception()
@@ -104,7 +141,16 @@ def train_jobs(dataset: Dataset, jobs: Sequence[TrainJob], processes: int | None
         finally:
             for future in pending:
                 future.cancel()
-    _forward(events, progress)
+        _forward(self._events, progress)
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 @contextmanager
@@ -139,8 +185,13 @@ def _callback(progress: JobProgress | None,
 
 
 def _init_worker(events: Any) -> None:
+    """Keep the progress queue; import what every job needs (torch's optimisers import
+    torch._dynamo at their first step, about 2 s), so that a pool started early has."""
     global _progress_queue
     _progress_queue = events
+    import torch._dynamo  # noqa: F401
+
+    import controllers.training.api  # noqa: F401
 
 
 def _run_in_worker(index: int, dataset: Dataset, job: TrainJob,
@@ -175,7 +226,13 @@ class Trainer:
         return train_model(kind, dataset, device=self.device, **kwargs)
 
     def train_many(self, dataset: Dataset, jobs: Sequence[TrainJob],
-                   progress: JobProgress | None = None,
-                   return_exceptions: bool = False) -> Iterator[tuple[int, Outcome]]:
+                   progress: JobProgress | None = None, return_exceptions: bool = False,
+                   pool: WorkerPool | None = None) -> Iterator[tuple[int, Outcome]]:
         return train_jobs(dataset, jobs, self.processes, self.device, progress,
-                          return_exceptions)
+                          return_exceptions, pool)
+
+    def start_workers(self) -> WorkerPool | None:
+        """Workers for a later ``train_many(..., pool=)``, starting now; None when this
+        trainer trains in its own process (``processes`` 1, or one core)."""
+        processes = self.processes or available_cores()
+        return WorkerPool(processes) if processes > 1 else None

@@ -182,3 +182,32 @@ def test_worker_processes_start_with_one_blas_thread(monkeypatch: pytest.MonkeyP
     with _one_thread_in_new_processes():
         assert os.environ["OPENBLAS_NUM_THREADS"] == "1" and os.environ["OMP_NUM_THREADS"] == "3"
     assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"
+
+
+def test_jobs_start_longest_kind_first() -> None:
+    from controllers.training.parallel import start_order
+
+    jobs = [TrainJob("ssm"), TrainJob("pcc"), TrainJob("link", ("x_mm", "y_mm")),
+            TrainJob("mbkm"), TrainJob("nink", ("x_mm", "y_mm")), TrainJob("link"),
+            TrainJob("nink")]
+    assert [jobs[i].kind for i in start_order(jobs)] == [
+        "nink", "nink", "link", "link", "pcc", "mbkm", "ssm"]
+    assert start_order(jobs)[:2] == [4, 6]  # equal kinds keep the list order
+
+
+def test_a_pool_started_ahead_trains_as_its_own_would() -> None:
+    from controllers.training.parallel import Trainer, WorkerPool
+
+    data = simulate_catheter(n_trials=3, n_samples=120, seed=0)
+    short = {"max_updates": 4, "validations": 2, "horizon": 5}
+    jobs = [TrainJob("link", seed=1, overrides=short), TrainJob("ssm")]
+    assert Trainer(processes=1).start_workers() is None
+    with Trainer(processes=2).start_workers() as pool:
+        assert isinstance(pool, WorkerPool) and pool.processes == 2
+        early = dict(Trainer(processes=2).train_many(data, jobs, pool=pool))
+        again = dict(train_jobs(data, jobs, pool=pool))  # the pool serves several batches
+    serial = dict(train_jobs(data, jobs, processes=1))
+    for outcome in (early, again):
+        state, expected = outcome[0][0].inner.net.state_dict(), serial[0][0].inner.net.state_dict()
+        assert all(torch.equal(state[k], expected[k]) for k in expected)
+        assert np.array_equal(outcome[1][0].inner.A, serial[1][0].inner.A)

@@ -38,7 +38,8 @@ class TrainsMany:
     def __call__(self, *args, **kwargs):
         return self.fakes.train_model(*args, **kwargs)
 
-    def train_many(self, dataset, jobs, progress=None, return_exceptions=False):
+    def train_many(self, dataset, jobs, progress=None, return_exceptions=False, pool=None):
+        assert pool is None  # no start_workers: the bootstrap has none to give
         self.batches.append([(job.kind, job.state_columns) for job in jobs])
         for index, job in enumerate(jobs):
             if job.kind == "pcc" and job.state_columns is not None:
