@@ -144,7 +144,10 @@ class WorkerPool:
         _forward(self._events, progress)
 
     def close(self) -> None:
-        self._executor.shutdown(wait=True, cancel_futures=True)
+        """Stop the workers without waiting for them to exit: a worker's exit (tearing down
+        torch) took 4 s under load, time the caller has better uses for (the first start's
+        app is ready that much sooner). Jobs not started are cancelled."""
+        self._executor.shutdown(wait=False, cancel_futures=True)
 
     def __enter__(self) -> WorkerPool:
         return self
