@@ -39,7 +39,6 @@ class TrainsMany:
         return self.fakes.train_model(*args, **kwargs)
 
     def train_many(self, dataset, jobs, progress=None, return_exceptions=False, pool=None):
-        assert pool is None  # no start_workers: the bootstrap has none to give
         self.batches.append([(job.kind, job.state_columns) for job in jobs])
         for index, job in enumerate(jobs):
             if job.kind == "pcc" and job.state_columns is not None:
@@ -67,3 +66,54 @@ def test_the_first_start_trains_its_models_in_one_batch(tmp_path) -> None:
                            + [f"default-{k}-xy" for k in KINDS if k != "pcc"])
     assert ("train nink-xy", 100, 100) in steps and ("train pcc", 100, 100) in steps
     assert ("train pcc-xy", 100, 100) not in steps
+
+
+class StartsWorkers(TrainsMany):
+    """A TrainsMany that can start its workers early, as the real Trainer can."""
+
+    def __init__(self, fakes: FakeToolkit, events: list[str]) -> None:
+        super().__init__(fakes)
+        self.events = events
+
+    def start_workers(self):
+        self.events.append("workers started")
+        events = self.events
+
+        class Pool:
+            def close(self) -> None:
+                events.append("workers closed")
+
+        return Pool()
+
+    def train_many(self, dataset, jobs, progress=None, return_exceptions=False, pool=None):
+        self.events.append("trained in the started workers" if pool is not None
+                           else "trained in new workers")
+        yield from super().train_many(dataset, jobs, progress, return_exceptions)
+
+
+def test_the_first_start_starts_its_workers_before_collecting_and_a_restart_none(
+        tmp_path) -> None:
+    fakes = FakeToolkit()
+    events: list[str] = []
+    base = dataclasses.replace(fakes.toolkit(EXPERIMENTS), train_model=StartsWorkers(fakes,
+                                                                                     events))
+
+    def collect(*args, **kwargs):
+        events.append("collect")
+        return base_collect(*args, **kwargs)
+
+    base_collect = base.collect_dataset
+    toolkit = dataclasses.replace(base, collect_dataset=collect)
+    settings = make_settings(tmp_path, bootstrap="small")
+    with TestClient(create_app(settings, open_rig=lambda _c: FakeSession(), toolkit=toolkit),
+                    base_url=LOCAL_URL):
+        pass
+    assert events == ["workers started", "collect", "trained in the started workers",
+                      "workers closed"]
+    events.clear()
+    with TestClient(create_app(settings, open_rig=lambda _c: FakeSession(), toolkit=toolkit),
+                    base_url=LOCAL_URL):
+        pass
+    # The dataset is there: no collection to overlap, no early workers; the one model the
+    # fakes always fail (PCC on x, y) is tried again in workers of its own.
+    assert events == ["trained in new workers"]
