@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.control import METHOD_KINDS
+from hardware.collect import TRIAL_SETS
 from hardware.dataset import MANIFEST_NAME, Dataset
 from hardware.errors import ConfigError, DatasetError
 from hardware.session import RigSession
@@ -46,7 +47,9 @@ experiment needs, "train <kind>-<states>" (e.g. "train nink-xy")."""
 
 DEFAULT_DATASET = "default"
 DEFAULT_KINDS = tuple(dict.fromkeys(METHOD_KINDS.values()))
-PROTOCOL_SIZES = {"paper": (500, 500, 500, 500, 586), "small": (150, 150, 150, 150)}
+PROTOCOL_SIZES = {**TRIAL_SETS, "small": (150, 150, 150, 150)}
+"""The first start's collection by the `bootstrap` setting: ``paper`` (the default, a start
+within a minute), ``paper3x`` (the set that measured best, about three times the wait)."""
 TRAINING_PRESET = "fast"
 BOOTSTRAP_SEED = 0
 OPERATOR = "bootstrap"

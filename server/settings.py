@@ -32,7 +32,7 @@ REPO_STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
 RIG_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
 
-BootstrapPreset = Literal["paper", "small", "off"]
+BootstrapPreset = Literal["paper", "paper3x", "small", "off"]
 
 
 class Settings(BaseSettings):
@@ -81,7 +81,7 @@ class Settings(BaseSettings):
     operator: str = Field("operator", min_length=1, description="default operator name")
 
     bootstrap: BootstrapPreset = Field(
-        "paper", description="first start: collect + train the defaults (paper|small|off)"
+        "paper", description="first start: collect + train the defaults (paper|paper3x|small|off)"
     )
     training_device: Literal["auto", "cpu", "cuda"] = Field(
         "auto", description="where NINK and LINK train: auto takes CUDA when torch sees it"

@@ -102,6 +102,18 @@ def test_bootstrap_off_and_progress_reports(tmp_path):
     assert ("train pcc", 100, 100) in steps and ("train nink-xy", 100, 100) in steps
 
 
+
+def test_bootstrap_paper3x_collects_the_set_that_measured_best(tmp_path):
+    steps: list[tuple[str, int, int]] = []
+    settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="paper3x")
+    app = create_app(settings, open_rig=lambda _c: FakeSession(),
+                     toolkit=FakeToolkit().toolkit(EXPERIMENTS),
+                     bootstrap_progress=lambda step, done, total: steps.append((step, done,
+                                                                               total)))
+    with TestClient(app):
+        pass
+    assert ("collect", 7586, 7586) in steps
+
 def test_a_restart_preloads_the_active_models(tmp_path, monkeypatch):
     fakes = FakeToolkit()
     with running_console(tmp_path, fakes=fakes, bootstrap="small"):
