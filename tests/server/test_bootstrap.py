@@ -84,35 +84,33 @@ def test_first_start_collects_and_trains_then_a_restart_is_quick(tmp_path):
     assert len(fakes.trained) == 5
 
 
-def test_bootstrap_off_and_progress_reports(tmp_path):
-    with running_console(tmp_path / "off", bootstrap="off") as console:
-        assert console.client.get(f"{API}/datasets").json() == []
-
+def _first_start_steps(data_dir, bootstrap: str) -> list[tuple[str, int, int]]:
+    """The progress reports of one first start with the fakes."""
     steps: list[tuple[str, int, int]] = []
-    settings = Settings(data_dir=tmp_path / "on", scene_enabled=False, bootstrap="small")
+    settings = Settings(data_dir=data_dir, scene_enabled=False, bootstrap=bootstrap)
     app = create_app(settings, open_rig=lambda _c: FakeSession(),
                      toolkit=FakeToolkit().toolkit(EXPERIMENTS),
                      bootstrap_progress=lambda step, done, total: steps.append((step, done,
                                                                                total)))
     with TestClient(app):
         pass
+    return steps
+
+
+def test_bootstrap_off_and_progress_reports(tmp_path):
+    with running_console(tmp_path / "off", bootstrap="off") as console:
+        assert console.client.get(f"{API}/datasets").json() == []
+
+    steps = _first_start_steps(tmp_path / "on", "small")
     assert steps[0] == ("collect", 1, 600) and ("collect", 600, 600) in steps
     assert {s for s, _, _ in steps} == {"collect", *(f"train {k}" for k in KINDS),
                                         *(f"train {k}-xy" for k in KINDS)}
     assert ("train pcc", 100, 100) in steps and ("train nink-xy", 100, 100) in steps
 
 
-
 def test_bootstrap_paper3x_collects_the_set_that_measured_best(tmp_path):
-    steps: list[tuple[str, int, int]] = []
-    settings = Settings(data_dir=tmp_path, scene_enabled=False, bootstrap="paper3x")
-    app = create_app(settings, open_rig=lambda _c: FakeSession(),
-                     toolkit=FakeToolkit().toolkit(EXPERIMENTS),
-                     bootstrap_progress=lambda step, done, total: steps.append((step, done,
-                                                                               total)))
-    with TestClient(app):
-        pass
-    assert ("collect", 7586, 7586) in steps
+    assert ("collect", 7586, 7586) in _first_start_steps(tmp_path, "paper3x")
+
 
 def test_a_restart_preloads_the_active_models(tmp_path, monkeypatch):
     fakes = FakeToolkit()
