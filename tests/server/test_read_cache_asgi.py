@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import asyncio
 import re
+from collections.abc import Coroutine
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from server.api.read_cache import CacheRule, ReadCacheMiddleware
@@ -42,6 +44,13 @@ async def get(cache: ReadCacheMiddleware, **kwargs: Any) -> tuple[int, bytes]:
     return sent[0]["status"], b"".join(m.get("body", b"") for m in sent[1:])
 
 
+def run(scenario: Coroutine[Any, Any, None]) -> None:
+    """asyncio.run in a thread of its own: playwright's sync API (the browser tests, earlier in
+    the same process) leaves this thread's event loop marked running."""
+    with ThreadPoolExecutor(1) as pool:
+        pool.submit(asyncio.run, scenario).result()
+
+
 def cache_of(app: App, token: list[int]) -> ReadCacheMiddleware:
     return ReadCacheMiddleware(app, (CacheRule(re.compile("/things"), lambda _m: token[0]),))
 
@@ -58,7 +67,7 @@ def test_an_answer_is_kept_while_its_token_holds() -> None:
         assert await get(cache, path="/other") == (200, b"answer 4")  # no rule: no cache
         assert await get(cache, path="/other") == (200, b"answer 5")
         assert await get(cache, method="POST") == (200, b"answer 6")
-    asyncio.run(scenario())
+    run(scenario())
 
 
 def test_readers_that_miss_together_share_one_build() -> None:
@@ -71,7 +80,7 @@ def test_readers_that_miss_together_share_one_build() -> None:
         app.gate.set()
         assert await asyncio.gather(*readers) == [(200, b"answer 1")] * 5
         assert app.built == 1
-    asyncio.run(scenario())
+    run(scenario())
 
 
 def test_errors_are_not_kept() -> None:
@@ -82,4 +91,4 @@ def test_errors_are_not_kept() -> None:
         assert await get(cache) == (404, b"answer 1")
         app.status = 200
         assert await get(cache) == (200, b"answer 2")
-    asyncio.run(scenario())
+    run(scenario())
