@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from torch.overrides import TorchFunctionMode
 from torch.utils._pytree import tree_flatten, tree_map
@@ -143,12 +144,8 @@ def check_export_from_the_device() -> None:
     with FakeAcceleratorMode():
         model.net.to(fake_device())
     assert isinstance(model.net.A, FakeDeviceTensor)
-    try:
+    with pytest.raises(RuntimeError):  # as on CUDA: numpy needs the CPU first
         model.net.A.detach().numpy()
-    except RuntimeError:
-        pass  # as on CUDA: numpy needs the CPU first
-    else:
-        raise AssertionError("the fake device handed out numpy arrays")
     model.sync_from_net()
     assert np.array_equal(model.A, A) and np.array_equal(model.lift(data.states[:5]), z)
     with tempfile.TemporaryDirectory() as folder:
