@@ -109,10 +109,12 @@ class ImageGuard:
     * ``growth``: at image i >= 2, ``|d_i| > growth |d_{i-1}| + floor_mm`` (positions, mm):
       the estimates grow instead of settling.
 
-    When either fires, the re-plan is dropped, no more images are taken, and the rest of the
-    attempt follows the first, open-loop plan again (each step kept inside the rate window
-    around the previous command), so it ends at the open-loop plan's final pressure.
-    None switches a criterion off.
+    When either fires, the re-plan is dropped and no more images are taken: the chambers are
+    vented, the tip waits at rest until stable, and the first, open-loop plan runs again from
+    its start. The attempt then ends as its open-loop twin would (the same plan from rest),
+    whatever the corrections did before: following the first plan from where they left the
+    pressures instead ended up to 3.4 mm worse than the twin, the hysteresis branch of the
+    corrections' path (docs/results.md). None switches a criterion off.
     """
 
     max_plan_miss_mm: float | None = None
@@ -164,7 +166,8 @@ class TrialSample:
     """One control period (or settle check) of a trial, as the live view and records see it."""
 
     time_s: float
-    phase: str            # "initial", "move", "image", "approach", "stage", "settle"
+    phase: str            # "initial", "move", "image", "restore", "approach", "stage",
+                          # "settle"
     p_cmd_kpa: tuple[float, ...] | None
     p_meas_kpa: tuple[float, ...]
     stage_mm: float
@@ -260,9 +263,17 @@ def run_open_loop_trial(
     disturbances: list[np.ndarray] = []
     fired_at: int | None = None
     started_s = session.now_s()
+
+    def command(u: np.ndarray, predicted: np.ndarray) -> None:
+        check_cancel()
+        session.set_pressures_kpa(u)
+        applied.append(u)
+        session.wait_s(period)
+        record("move", u, predicted, None)
+
     for k in range(steps):
         check_cancel()
-        if k in image_at and fired_at is None:
+        if k in image_at:
             pose = session.measure_pose()
             record("image", None, None, pose)
             x_sim = controller.simulate(x_initial, np.array(applied), u_start)[-1]
@@ -274,18 +285,18 @@ def run_open_loop_trial(
             if replan is None or guard.plan_misses(replan, aim):
                 log.info("image guard fired at step %d: disturbance estimates %s mm", k,
                          [round(float(np.linalg.norm(d[:2])), 2) for d in disturbances])
-                fired_at, current, offset = k, plan, 0
-            else:
-                current, offset = replan, k
-                replans.append(current)
+                fired_at = k
+                break
+            current, offset = replan, k
+            replans.append(current)
         u_prev = current.pressures_kpa[k - offset]
-        if fired_at is not None:  # back to the open-loop plan, within the rate window
-            step = limits.max_pressure_rate_kpa_s * period
-            u_prev = np.clip(u_prev, applied[-1] - step, applied[-1] + step)
-        session.set_pressures_kpa(u_prev)
-        applied.append(u_prev)
-        session.wait_s(period)
-        record("move", u_prev, current.predicted_states[k - offset + 1], None)
+        command(u_prev, current.predicted_states[k - offset + 1])
+    if fired_at is not None:  # the open-loop twin's run: the first plan again, from rest
+        vented = np.zeros_like(u_start)
+        _wait_at_rest(session, vented, period, max_settle_s, check_cancel,
+                      lambda pose: record("restore", vented, None, pose))
+        for k, u_prev in enumerate(plan.pressures_kpa):
+            command(u_prev, plan.predicted_states[k + 1])
     final_kpa = u_prev
     for u in approach.pressures(final_kpa, limits, period):
         check_cancel()
@@ -325,6 +336,21 @@ def run_open_loop_trial(
         disturbances=disturbances,
         guard_fired_at=fired_at,
     )
+
+
+def _wait_at_rest(session: RigSession, vented_kpa: np.ndarray, period_s: float, max_s: float,
+                  check_cancel: Callable[[], None], seen: Callable[[Pose], None]) -> None:
+    """Vent the chambers and wait until the tip is stable at rest (at most `max_s`)."""
+    session.set_pressures_kpa(vented_kpa)
+    detector = StableDetector()
+    started_s = session.now_s()
+    while True:
+        check_cancel()
+        session.wait_s(period_s)
+        pose = session.measure_pose()
+        seen(pose)
+        if detector.add(session.now_s(), pose) or session.now_s() - started_s >= max_s:
+            return
 
 
 def _aim(controller: Controller, target: Target, bias: np.ndarray, x: np.ndarray) -> Target:

@@ -122,8 +122,8 @@ class BudgetEntry:
 
 
 def _applied_pressures(a: Attempt) -> np.ndarray:
-    return np.array([s.p_cmd_kpa for s in a.result.samples if s.phase in ("move", "approach")],
-                    dtype=float)
+    return np.array([s.p_cmd_kpa for s in a.result.samples
+                     if s.phase in ("move", "restore", "approach")], dtype=float)
 
 
 def _motion_end_s(a: Attempt) -> float:

@@ -242,7 +242,7 @@ class AimBlindController:
         return Plan(held, self.simulate(x0, held, u_prev_kpa))
 
 
-def test_the_guard_falls_back_to_the_open_loop_plan_when_a_replan_misses_its_aim() -> None:
+def test_a_fired_guard_vents_and_runs_the_open_loop_plan_again_from_rest() -> None:
     model = ToyLinearModel()
     plant = ToyLinearModel(B=model.B * 1.25)
     target = Target(20.0, 15.0)
@@ -250,11 +250,20 @@ def test_the_guard_falls_back_to_the_open_loop_plan_when_a_replan_misses_its_aim
     rig = FakeRig(plant)
     guarded = run_open_loop_trial(rig, AimBlindController(model), target, 30, imaging_budget=8,
                                   guard=ImageGuard(max_plan_miss_mm=2.0))
-    assert guarded.guard_fired_at == imaging_steps(30, 8)[0]
+    fired_at = imaging_steps(30, 8)[0]
+    assert guarded.guard_fired_at == fired_at
     assert guarded.images_used == 1 and len(guarded.disturbances) == 1
     assert sum(s.phase == "image" for s in guarded.samples) == 1  # no more images
-    np.testing.assert_allclose(rig.commands[-1], open_loop.plan.pressures_kpa[-1])
-    assert np.abs(np.diff(np.vstack([np.zeros(2), rig.commands]), axis=0)).max() <= 20 + 1e-9
+    # the first plan's steps up to the image, the vent, then the whole first plan again
+    plan = open_loop.plan.pressures_kpa
+    np.testing.assert_allclose(rig.commands[:fired_at], plan[:fired_at])
+    np.testing.assert_array_equal(rig.commands[fired_at], np.zeros(2))
+    np.testing.assert_allclose(rig.commands[fired_at + 1:], plan)
+    rest = [s for s in guarded.samples if s.phase == "restore"]
+    assert rest and all(s.p_cmd_kpa == (0.0, 0.0) for s in rest)
+    assert np.linalg.norm(rest[-1].measured.as_array(2)) < 0.1  # at rest before the replay
+    rises = np.diff(np.vstack([np.zeros(2), rig.commands]), axis=0)
+    assert rises.max() <= 20 + 1e-9  # every rise inside the rate window; only vents drop
     assert guarded.error_mm == pytest.approx(open_loop.error_mm, abs=0.05)
     unguarded = run_open_loop_trial(FakeRig(plant), AimBlindController(model), target, 30,
                                     imaging_budget=8, guard=NO_GUARD)
