@@ -15,6 +15,8 @@ lifted space from the target held under u, as every prediction runs).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from controllers.models.base import LiftedLinearModel
@@ -42,6 +44,28 @@ def settled_lift(model: LiftedLinearModel, x_start: np.ndarray, u_kpa: np.ndarra
     for _ in range(steps):
         z = z @ A_T + model.encode_input(model.decode_state(z), u) @ B_T
     return z
+
+
+def shared_unit_spread(spread: np.ndarray, columns: Sequence[str]) -> np.ndarray:
+    """Each state's spread replaced by the root-mean-square spread of the states that share
+    its unit (the column name's suffix: ``x_mm`` and ``y_mm`` share mm).
+
+    The fixed point is the one nearest the target; with a spread per state, an axis the tip
+    barely moves along (x: about a tenth of y's spread) weighed ten times as much, and the
+    nearest fixed point of a target just off the model's workspace in x was the rest
+    pressure, 13 mm short in y (MBKM, docs/results.md). A shared scale per unit keeps
+    millimetres comparable with millimetres, as the error in mm is scored, and still
+    relates mm to degrees. Columns missing or not one per state: the spread as given.
+    """
+    spread = np.asarray(spread, dtype=float)
+    if len(columns) != len(spread):
+        return spread
+    units = [name.rpartition("_")[2] for name in columns]
+    shared = spread.copy()
+    for unit in set(units):
+        mine = [i for i, u in enumerate(units) if u == unit]
+        shared[mine] = float(np.sqrt(np.mean(spread[mine] ** 2)))
+    return shared
 
 
 def equilibrium_target(model: LiftedLinearModel, x_des: np.ndarray, u_guess_kpa: np.ndarray,

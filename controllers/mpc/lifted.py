@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from controllers.models.base import LiftedLinearModel
-from controllers.mpc.equilibrium import equilibrium_target
+from controllers.mpc.equilibrium import equilibrium_target, shared_unit_spread
 from controllers.mpc.qp import CondensedQP, CostWeights, condense
 from controllers.mpc.solver import QPSolver, SolveResult
 from hardware.errors import ConfigError
@@ -163,7 +163,7 @@ class LiftedMPC:
             # NINK's u_tilde is no pressure: its rate is limited after decoding (_to_pressure).
             self.max_step = None
         z_spread, x_spread = self._spreads(state_samples, input_samples)
-        self.state_spread = x_spread
+        self.target_scale = shared_unit_spread(x_spread, getattr(model, "state_columns_", ()))
         readout = model.linear_readout
         s = self.settings
         if s.readout_weight > 0 and readout is None:
@@ -235,7 +235,7 @@ class LiftedMPC:
             low = np.full(self.model.n_input, self.limits.min_pressure_kpa)
             high = np.full(self.model.n_input, self.limits.max_pressure_kpa)
         guess = (low + high) / 2.0 if u_des is None else u_des
-        return equilibrium_target(self.model, x_des, guess, low, high, self.state_spread)
+        return equilibrium_target(self.model, x_des, guess, low, high, self.target_scale)
 
     def solve_step(
         self, q_target: np.ndarray, z: np.ndarray, v_prev: np.ndarray,

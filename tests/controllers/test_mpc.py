@@ -13,6 +13,7 @@ import scipy.sparse as sp
 
 from controllers.models.base import LiftedLinearModel
 from controllers.mpc import LiftedMPC, MPCSettings, QPSolver, SolveResult
+from controllers.mpc.equilibrium import equilibrium_target, shared_unit_spread
 from hardware.errors import ConfigError
 from hardware.limits import SafetyLimits
 
@@ -285,3 +286,25 @@ def test_an_equilibrium_target_finds_the_pressure_that_holds_the_target(model) -
     np.testing.assert_allclose(no_guess.pressures_kpa[-1], u_star, atol=0.5)
     with pytest.raises(ConfigError, match="target"):
         MPCSettings(target="nowhere")
+
+
+def test_the_equilibrium_target_weighs_millimetres_alike_on_every_axis() -> None:
+    # The tip barely moves in x (spread 0.1 mm) and far in y (10 mm); the target lies 0.5 mm
+    # off the model's reach in x. Scaled per state, being 0.5 mm off in x outweighed 13 mm
+    # in y and the fixed point stayed at rest (MBKM did this on the bench).
+    model = ToyLinearModel(A=np.zeros((2, 2)), B=np.array([[-0.05, 0.0], [0.7, 0.0]]))
+    spread = np.array([0.1, 10.0])
+    shared = shared_unit_spread(spread, ("x_mm", "y_mm"))
+    np.testing.assert_allclose(shared, np.sqrt((0.1**2 + 10.0**2) / 2.0))
+    x_des, guess, low, high = np.array([0.5, 13.0]), np.array([18.0, 0.0]), 0.0, 60.0
+    _, u_per_state = equilibrium_target(model, x_des, guess, low, high, spread)
+    _, u_shared = equilibrium_target(model, x_des, guess, low, high, shared)
+    assert u_per_state[0] < 5.0
+    assert abs(0.7 * u_shared[0] - 13.0) < 0.5
+
+
+def test_shared_unit_spreads_keep_units_apart() -> None:
+    spread = np.array([1.0, 7.0, 5.0])
+    np.testing.assert_allclose(shared_unit_spread(spread, ("x_mm", "y_mm", "theta_deg")),
+                               [5.0, 5.0, 5.0])
+    np.testing.assert_allclose(shared_unit_spread(spread, ()), spread)  # no names: as given
