@@ -1,8 +1,9 @@
 """Table I rows and the before/after plot of docs/results.md, from exp1 run folders.
 
 Run: ``python docs/results/table1.py`` prints the rows; ``--plot PNG`` draws the plot.
-Folders: ``/tmp/acc/exp1-<setup>-<plant>-s<seed>`` (first round) and
-``/tmp/acc3/exp1-<tag>-<plant>-s<seed>`` (second round), each with its attempts.csv.
+Folders: ``/tmp/acc/exp1-<setup>-<plant>-s<seed>`` (first round),
+``/tmp/acc3/exp1-<tag>-<plant>-s<seed>`` (second round) and ``/tmp/g4/exp1-eq-<plant>-s<seed>``
+(third round: one scale per unit in the equilibrium target), each with its attempts.csv.
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ SEEDS = (0, 5, 7)
 ROWS = (("/tmp/acc/exp1-paper", "paper", (0,)),
         ("/tmp/acc/exp1-default", "default, paper data, f43281f", (0, 2)),
         ("/tmp/acc3/exp1-cur", "default, paper data", (0, 2)),
-        ("/tmp/acc3/exp1-3x", "default, paper3x data", (0, 2)))
+        ("/tmp/acc3/exp1-3x", "default, paper3x data", (0, 2)),
+        ("/tmp/g4/exp1-eq", "default, paper3x data, one scale per unit", (0, 2)))
 PLOT = (("/tmp/acc/exp1-paper", 0, "paper setup, k=0"),
         ("/tmp/acc/exp1-default", 0, "default setup, paper data (f43281f), k=0"),
         ("/tmp/acc3/exp1-3x", 0, "default setup, paper3x data, k=0"),
-        ("/tmp/acc3/exp1-3x", 2, "default setup, paper3x data, k=2"))
+        ("/tmp/g4/exp1-eq", 0, "same, one scale per unit, k=0"),
+        ("/tmp/g4/exp1-eq", 2, "same, one scale per unit, k=2"))
 
 
 def errors(folder: str, k: int) -> dict[str, np.ndarray] | None:
@@ -65,7 +68,7 @@ def plot(path: str) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     x = np.arange(len(METHODS))
-    w = 0.2
+    w = 0.8 / len(PLOT)
     for ax, plant, title in zip(axes, ("def", "ex"), ("default plant", "example plant"),
                                 strict=True):
         for j, (prefix, k, label) in enumerate(PLOT):
@@ -76,7 +79,7 @@ def plot(path: str) -> None:
                 full = len(vals) == len(SEEDS)
                 means.append(np.mean(vals) if full else np.nan)
                 sds.append(np.std(vals) if full else 0.0)
-            ax.bar(x + (j - 1.5) * w, means, w, yerr=sds, capsize=2, label=label,
+            ax.bar(x + (j - (len(PLOT) - 1) / 2) * w, means, w, yerr=sds, capsize=2, label=label,
                    color=f"C{j}")
         ax.axhline(1.0, color="k", ls="--", lw=0.8)
         ax.axhline(0.5, color="k", ls=":", lw=0.8)

@@ -1,6 +1,7 @@
 """The image guard against an open-loop replay on the simulated bench: MBKM, whose imaging
 loop oscillates, at k = 8 with the guard never ends much worse than its open-loop twin (the
-attempt's first plan replayed open loop from rest)."""
+attempt's first plan replayed open loop from rest), and where it fired it ran that plan
+again from rest itself."""
 
 from __future__ import annotations
 
@@ -15,10 +16,11 @@ from hardware.collect import PROTOCOLS, CollectionProtocol, collect_dataset
 from hardware.session import RigConfig, open_session
 
 GUARD = ImageGuard(max_plan_miss_mm=2.0)
-TWIN_BOUND_MM = 1.0
+TWIN_BOUND_MM = 0.5
 """A guarded attempt may end at most this much worse than its open-loop twin: a fired guard
-ends on the first plan's final pressure, so what is left is the path the corrections took
-before it fired (hysteresis, creep) and the rig's noise (docs/control.md)."""
+vents and runs the first plan again from rest, as the twin does, so what is left is the
+rig's memory of the corrections after venting (creep, the plays the vent does not reset)
+and its noise (docs/control.md)."""
 
 
 @pytest.mark.slow
