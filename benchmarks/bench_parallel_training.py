@@ -4,7 +4,9 @@ The five kinds (NINK, LINK, MBKM, SSM, PCC; fast preset, seed 0, pose) are train
 after another in this process, then in one worker process per core
 (controllers.training.parallel.train_jobs, what the command runs), in the same run. The
 ratio is serial wall time over parallel wall time (process start-up included); the weights
-must be the same. Goal: >= 1.7x on 2 cores.
+must be the same. This process runs one thread, so the workers are forked (they inherit
+torch and the training code; the server's first start spawns them). Goal: >= 1.7x on 2
+cores.
 
     python -m benchmarks.bench_parallel_training [--dataset DIR] [--processes N]
 """
@@ -20,7 +22,7 @@ import numpy as np
 
 from benchmarks.bench_training import load_dataset
 from controllers.training import MODEL_KINDS
-from controllers.training.parallel import TrainJob, available_cores, train_jobs
+from controllers.training.parallel import TrainJob, available_cores, start_method, train_jobs
 
 
 def _timed(dataset, jobs, processes: int) -> tuple[float, dict[int, tuple]]:
@@ -46,6 +48,7 @@ def main(argv: list[str] | None = None) -> None:
           f"{available_cores()} cores")
     jobs = [TrainJob(kind) for kind in MODEL_KINDS]
     serial_s, serial = _timed(dataset, jobs, 1)
+    print(f"workers started by {start_method()}")
     parallel_s, parallel = _timed(dataset, jobs, processes)
     for index, job in enumerate(jobs):
         (_, report), (_, other) = serial[index], parallel[index]

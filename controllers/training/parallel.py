@@ -1,16 +1,21 @@
 """Independent models trained side by side, one worker process per core.
 
-Each job is one ``train_model`` call in a worker process started with ``spawn`` (a fresh
-interpreter: no threads or locks inherited from a server). Training uses one torch thread
-in a worker as it does in serial (``TrainConfig.torch_threads``), so a job gives the same
-weights in parallel as in serial (tested). BLAS (numpy, scipy) runs one thread too, in the
-workers and in serial alike: a multi-threaded least squares sums in another order (MBKM's
-weights differed by 1e-13), and two processes with two BLAS threads each on two cores made
-the PCC fit's small matrix products up to 100x slower (measured under load). The jobs
-start longest first (neural models before the closed-form fits), so that the short ones
-fill in at the end.
-A :class:`WorkerPool` can be started ahead of its jobs: each worker imports torch and the
-training code as it starts (seconds), which then overlaps the caller's other work (the
+Each job is one ``train_model`` call in a worker process. A process that runs one thread
+(the CLI, the benchmarks) forks its workers: they inherit torch and the training code,
+imported here first, and start in milliseconds rather than the 2 to 3 s a fresh
+interpreter spends importing them. A process with other threads (the server at its first
+start) spawns them instead (``spawn``: a fresh interpreter), since a fork copies whatever
+lock another thread holds at that moment. Training uses one torch thread in a worker as it
+does in serial (``TrainConfig.torch_threads``), so a job gives the same weights in parallel
+as in serial, forked or spawned (tested). BLAS (numpy, scipy) runs one thread too, in the
+workers and in serial alike, held there by ``threadpool_limits`` around each job (a forked
+worker's BLAS was loaded by its parent, with its parent's thread count): a multi-threaded
+least squares sums in another order (MBKM's weights differed by 1e-13), and two processes
+with two BLAS threads each on two cores made the PCC fit's small matrix products up to 100x
+slower (measured under load). The jobs start longest first (neural models before the
+closed-form fits), so that the short ones fill in at the end.
+A :class:`WorkerPool` can be started ahead of its jobs: a spawned worker imports torch and
+the training code as it starts (seconds), which then overlaps the caller's other work (the
 first start's collection).
 Progress comes back through a queue and reaches the caller's callback in the calling
 process, with the job's index.
@@ -21,6 +26,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import queue
+import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
@@ -83,9 +89,7 @@ def train_jobs(dataset: Dataset, jobs: Sequence[TrainJob], processes: int | None
     if processes <= 1:
         for index, job in enumerate(jobs):
             try:
-                with threadpool_limits(limits=1):  # the workers' one BLAS thread: same sums
-                    outcome = _train(dataset, job, device, _callback(progress, index))
-                yield index, outcome
+                yield index, _train(dataset, job, device, _callback(progress, index))
             except Exception as e:
                 if not return_exceptions:
                     raise
@@ -100,24 +104,37 @@ def start_order(jobs: Sequence[TrainJob]) -> list[int]:
     return sorted(range(len(jobs)), key=lambda i: _START_ORDER.get(jobs[i].kind, 0))
 
 
-class WorkerPool:
-    """Training worker processes (``spawn``), started when the pool is made.
+def start_method() -> str:
+    """How a pool made now starts its workers: ``fork`` when this process runs one thread
+    and the platform forks, else ``spawn``."""
+    if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods():
+        return "fork"
+    return "spawn"
 
-    Each worker imports torch and the training code in its initializer, so a pool made
-    ahead of its jobs does that start-up (seconds a process) while the caller works on.
-    Close it (or use it as a context manager) when done.
+
+class WorkerPool:
+    """Training worker processes, started when the pool is made (:func:`start_method`).
+
+    Forked workers inherit torch and the training code, imported in this process first;
+    spawned ones import them in their initializer, so a pool made ahead of its jobs does
+    that start-up (seconds a process) while the caller works on. Close it (or use it as a
+    context manager) when done.
     """
 
     def __init__(self, processes: int | None = None) -> None:
         self.processes = processes or available_cores()
-        context = multiprocessing.get_context("spawn")
+        self.start_method = start_method()
+        if self.start_method == "fork":
+            _import_training()  # once, here, for every worker to inherit
+        context = multiprocessing.get_context(self.start_method)
         self._events = context.Queue()
         self._executor = ProcessPoolExecutor(self.processes, mp_context=context,
                                              initializer=_init_worker,
                                              initargs=(self._events,))
         with _one_thread_in_new_processes():
             # The executor starts a process per submitted task while it has fewer than
-            # `processes`: one no-op task each starts them all now.
+            # `processes`: one no-op task each starts them all now. (Forking, it starts
+            # them all at the first task, before its manager thread: none is copied.)
             for _ in range(self.processes):
                 self._executor.submit(int)
 
@@ -175,9 +192,11 @@ def _one_thread_in_new_processes() -> Iterator[None]:
 
 def _train(dataset: Dataset, job: TrainJob, device: str,
            progress: Callable[[TrainProgress], None] | None) -> tuple[Any, TrainReport]:
-    return train_model(job.kind, dataset, preset=job.preset, seed=job.seed,
-                       state_columns=job.state_columns, progress=progress, device=device,
-                       **job.overrides)
+    """The job, with one BLAS thread: in serial, and in a worker whatever its parent's."""
+    with threadpool_limits(limits=1):
+        return train_model(job.kind, dataset, preset=job.preset, seed=job.seed,
+                           state_columns=job.state_columns, progress=progress,
+                           device=device, **job.overrides)
 
 
 def _callback(progress: JobProgress | None,
@@ -188,10 +207,16 @@ def _callback(progress: JobProgress | None,
 
 
 def _init_worker(events: Any) -> None:
-    """Keep the progress queue; import what every job needs (torch's optimisers import
-    torch._dynamo at their first step, about 2 s), so that a pool started early has."""
+    """Keep the progress queue; have what every job needs imported (:func:`_import_training`),
+    so that a pool started early has."""
     global _progress_queue
     _progress_queue = events
+    _import_training()
+
+
+def _import_training() -> None:
+    """Import what every job needs: the training code, and torch._dynamo, which torch's
+    optimisers import at their first step (about 1 s, 2 s under load)."""
     import torch._dynamo  # noqa: F401
 
     import controllers.training.api  # noqa: F401

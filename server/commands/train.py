@@ -75,6 +75,9 @@ def run(args: argparse.Namespace) -> int:
         overrides["dtype"] = "float64"
     jobs = [TrainJob(kind, states, args.seed, args.preset, overrides)
             for kind in kinds]
+    # No monitor thread (it only retunes a stalled bar's refresh): a process that runs one
+    # thread forks its training workers (controllers.training.parallel.start_method).
+    tqdm.monitor_interval = 0
     bars = [tqdm(desc=f"{kind} (waiting)", unit="round", position=i, leave=True)
             for i, kind in enumerate(kinds)]
 

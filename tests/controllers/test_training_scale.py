@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -158,6 +159,40 @@ def test_parallel_training_gives_the_serial_weights() -> None:
         assert isinstance(outcome, DatasetError) and "predicts" in str(outcome)
     with pytest.raises(DatasetError, match="predicts"):
         list(train_jobs(data, jobs[3:], processes=1))
+
+
+def test_a_single_threaded_process_forks_its_workers() -> None:
+    script = Path(__file__).with_name("forked_pool.py")
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                            timeout=600, cwd=Path(__file__).parents[2])
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
+    lines = result.stdout.splitlines()
+    assert lines[0] == "start method fork"
+    for kind in ("nink", "link", "mbkm", "ssm"):  # the parent's libraries ran two threads
+        assert f"{kind}: same weights forked and serial; threads [1] forked, [1] serial" in lines
+    assert lines[-1] == "threads here after the pool: [2]"
+
+
+def test_a_process_with_another_thread_spawns_its_workers() -> None:
+    from controllers.training.parallel import WorkerPool, start_method
+
+    data = simulate_catheter(n_trials=3, n_samples=120, seed=0)
+    jobs = [TrainJob("link", seed=1, overrides={"max_updates": 4, "validations": 2,
+                                                "horizon": 5})]
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert start_method() == "spawn"
+        with WorkerPool(1) as pool:
+            assert pool.start_method == "spawn"
+            spawned = dict(pool.run(data, jobs))
+    finally:
+        stop.set()
+        other.join()
+    serial = dict(train_jobs(data, jobs, processes=1))
+    state, expected = spawned[0][0].inner.net.state_dict(), serial[0][0].inner.net.state_dict()
+    assert all(torch.equal(state[k], expected[k]) for k in expected)
 
 
 def test_catheter_train_all_kinds_in_parallel(tmp_path, capsys) -> None:
