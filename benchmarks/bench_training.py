@@ -16,6 +16,8 @@ controllers.training.synthetic with the paper's trial sizes, labelled SYNTHETIC.
     python -m benchmarks.bench_training                       # fast against paper, seed 0
     python -m benchmarks.bench_training --presets fast-epochs fast --seeds 0 1 2 \\
         --dataset DIR                                         # one of the datasets below
+    python -m benchmarks.bench_training --presets fast-epochs fast --max-updates 2400 3600 \\
+        --dataset DIR     # also the fast recipe with other update budgets (fast-2400, ...)
 
 The datasets of docs/models.md "Training at scale":
 
@@ -84,8 +86,14 @@ def main(argv: list[str] | None = None) -> None:
                         help="the first is the baseline of the ratios")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0],
                         help="training seeds; the comparison uses the mean RMSE over them")
+    parser.add_argument("--max-updates", type=int, nargs="+", default=[], metavar="N",
+                        help="also the fast recipe with a budget of N updates (fast-N), "
+                             "after the presets")
     parser.add_argument("--dataset", type=Path, default=None, help="dataset folder")
     args = parser.parse_args(argv or [])
+    presets = {**PRESETS, **{f"fast-{n}": ("fast", {"max_updates": n})
+                             for n in args.max_updates}}
+    args.presets += [f"fast-{n}" for n in args.max_updates]
     dataset, label = load_dataset(args.dataset)
     print(f"data: {label}; {dataset.n_samples} samples in {len(dataset.trial_ids())} trials")
     print(f"RMSE {' / '.join(dataset.state_columns)} on the held-out trial")
@@ -95,7 +103,7 @@ def main(argv: list[str] | None = None) -> None:
     # Seed by seed, every preset: a run cut short still compares the presets on its seeds.
     for seed in args.seeds:
         for name in args.presets:
-            preset, overrides = PRESETS[name]
+            preset, overrides = presets[name]
             started, cpu_started = time.perf_counter(), time.process_time()
             _, report = train_model("nink", dataset, preset=preset, seed=seed, **overrides)
             wall = time.perf_counter() - started
