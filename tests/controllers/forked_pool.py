@@ -2,13 +2,12 @@
 
 A pool forks its workers only in a process that runs one thread, which a pytest process
 need not be (earlier tests may leave threads), so the fork is checked in a process of its
-own: ``python tests/controllers/forked_pool.py`` (test_training_scale.py does). The parent
-runs two BLAS/OpenMP threads here, and a forked worker inherits its parent's loaded
-libraries with their thread counts, so the job records the threads it trains with: one, as
-in serial, or the weights could differ (a multi-threaded least squares sums in another
-order). Prints one line per check.
+own: ``python tests/controllers/forked_pool.py`` (test_training_scale.py does), with the
+workers' progress coming back through the queue. The parent runs two BLAS/OpenMP threads
+here, and a forked worker inherits its parent's loaded libraries with their thread counts,
+so the job records the threads it trains with: one, as in serial, or the weights could
+differ (a multi-threaded least squares sums in another order). Prints one line per check.
 """
-
 from __future__ import annotations
 
 import sys
@@ -51,7 +50,10 @@ def main() -> None:
         warnings.simplefilter("error")  # a fork with threads running warns (3.12+)
         with parallel.WorkerPool(2) as pool:
             print(f"start method {pool.start_method}")
-            forked = dict(pool.run(data, jobs))
+            seen: list[tuple[int, int]] = []
+            forked = dict(pool.run(data, jobs,
+                                   progress=lambda index, p: seen.append((index, p.epoch))))
+    print(f"progress from the workers: {sorted(seen)}")
     for index, job in enumerate(jobs):
         (a, _, threads_a), (b, _, threads_b) = serial[index], forked[index]
         if job.kind in ("nink", "link"):

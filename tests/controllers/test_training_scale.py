@@ -168,6 +168,7 @@ def test_a_single_threaded_process_forks_its_workers() -> None:
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
     lines = result.stdout.splitlines()
     assert lines[0] == "start method fork"
+    assert lines[1] == "progress from the workers: [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2)]"
     for kind in ("nink", "link", "mbkm", "ssm"):  # the parent's libraries ran two threads
         assert f"{kind}: same weights forked and serial; threads [1] forked, [1] serial" in lines
     assert lines[-1] == "threads here after the pool: [2]"
