@@ -130,7 +130,8 @@ class WorkerPool:
         self._events = context.Queue()
         self._executor = ProcessPoolExecutor(self.processes, mp_context=context,
                                              initializer=_init_worker,
-                                             initargs=(self._events,))
+                                             initargs=(self._events,
+                                                       self.start_method == "fork"))
         with _one_thread_in_new_processes():
             # The executor starts a process per submitted task while it has fewer than
             # `processes`: one no-op task each starts them all now. (Forking, it starts
@@ -206,12 +207,19 @@ def _callback(progress: JobProgress | None,
     return lambda update: progress(index, update)
 
 
-def _init_worker(events: Any) -> None:
+def _init_worker(events: Any, forked: bool) -> None:
     """Keep the progress queue; have what every job needs imported (:func:`_import_training`),
-    so that a pool started early has."""
+    so that a pool started early has. A forked worker runs one torch thread, as a spawned one
+    does from its environment: it inherits its parent's thread count, and GNU OpenMP (torch's)
+    hangs in a forked child that runs several threads after its parent ran a team of them
+    (seen here: a 4-million-element op never returned; with one thread it took 0.2 s)."""
     global _progress_queue
     _progress_queue = events
     _import_training()
+    if forked:
+        import torch
+
+        torch.set_num_threads(1)
 
 
 def _import_training() -> None:

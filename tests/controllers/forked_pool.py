@@ -6,10 +6,13 @@ own: ``python tests/controllers/forked_pool.py`` (test_training_scale.py does), 
 workers' progress coming back through the queue. The parent runs two BLAS/OpenMP threads
 here, and a forked worker inherits its parent's loaded libraries with their thread counts,
 so the job records the threads it trains with: one, as in serial, or the weights could
-differ (a multi-threaded least squares sums in another order). Prints one line per check.
+differ (a multi-threaded least squares sums in another order); and after it a large op,
+which hangs in a forked child that runs several OpenMP threads after its parent ran a team
+of them. Prints one line per check.
 """
 from __future__ import annotations
 
+import faulthandler
 import sys
 import threading
 import warnings
@@ -27,18 +30,31 @@ from controllers.training.synthetic import simulate_catheter  # noqa: E402
 
 
 def _threads() -> list[int]:
-    """Threads of every BLAS and OpenMP library loaded in this process."""
-    return sorted({lib["num_threads"] for lib in threadpool_info()})
+    """Threads of torch and of every BLAS and OpenMP library loaded in this process."""
+    return sorted({lib["num_threads"] for lib in threadpool_info()} | {torch.get_num_threads()})
+
+
+def _large_op() -> None:
+    """An op large enough for torch to run on all its threads (as a large dataset's
+    evaluation does): in a forked child with several, GNU OpenMP hangs."""
+    torch.tanh(torch.ones(4_000_000))
 
 
 def _recording_threads(train: Callable[..., tuple]) -> Callable[..., tuple]:
-    """`train`, returning the threads it ran with after its (model, report)."""
-    return lambda *args, **kwargs: (*train(*args, **kwargs), _threads())
+    """`train`, then a large op, returning the threads it ran with after (model, report)."""
+    def run(*args, **kwargs) -> tuple:
+        outcome = (*train(*args, **kwargs), _threads())
+        _large_op()
+        return outcome
+    return run
 
 
 def main() -> None:
     assert threading.active_count() == 1, threading.enumerate()
+    faulthandler.dump_traceback_later(300, exit=True)  # a hung worker fails the check
     threadpool_limits(limits=2)  # the parent's libraries: two threads each
+    torch.set_num_threads(2)
+    _large_op()  # the parent has run an OpenMP team of two threads
     parallel.train_model = _recording_threads(parallel.train_model)  # forked workers too
     data = simulate_catheter(n_trials=3, n_samples=120, seed=0)
     short = {"max_updates": 6, "validations": 3, "horizon": 5}
