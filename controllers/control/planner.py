@@ -115,11 +115,22 @@ class ImageGuard:
     whatever the corrections did before: following the first plan from where they left the
     pressures instead ended up to 3.4 mm worse than the twin, the hysteresis branch of the
     corrections' path (docs/results.md). None switches a criterion off.
+
+    ``at_rest`` images the settled tip instead, which checks the corrections by their
+    outcome rather than by a sign of trouble: the first plan runs to its end and the tip
+    settles; each image (k of them) measures the settled pose, and its correction is a
+    re-plan of the whole horizon to the aim less that image's offset, after which the tip
+    settles again. The first image measures exactly what the open-loop twin ends at; when
+    the last correction has settled, the pose every attempt measures at its end decides: an
+    error above the first image's means the corrections made it worse, and the attempt is
+    restored as above (vent, rest, the first plan again). So an attempt ends at most the
+    rig's repeatability worse than its twin, whatever the model (docs/control.md).
     """
 
     max_plan_miss_mm: float | None = None
     growth: float | None = None
     floor_mm: float = 0.5
+    at_rest: bool = False
 
     def __post_init__(self) -> None:
         for name in ("max_plan_miss_mm", "growth"):
@@ -128,10 +139,13 @@ class ImageGuard:
                 raise ConfigError(f"the image guard's {name} must be positive, got {value}")
         if not np.isfinite(self.floor_mm) or self.floor_mm < 0:
             raise ConfigError(f"the image guard's floor must be >= 0 mm, got {self.floor_mm}")
+        if self.at_rest and (self.max_plan_miss_mm is not None or self.growth is not None):
+            raise ConfigError("images at rest are checked by their outcome; the plan-miss "
+                              "and growth criteria belong to images taken while moving")
 
     @property
     def active(self) -> bool:
-        return self.max_plan_miss_mm is not None or self.growth is not None
+        return self.max_plan_miss_mm is not None or self.growth is not None or self.at_rest
 
     def estimates_grew(self, estimates: list[np.ndarray]) -> bool:
         """Whether the newest estimate grew beyond the one before (two images at least)."""
@@ -151,6 +165,9 @@ class ImageGuard:
 NO_GUARD = ImageGuard()
 PLAN_MISS_GUARD = ImageGuard(max_plan_miss_mm=2.0)
 """The guard on the re-plan's miss of its aim (docs/control.md: the criterion and its bound)."""
+REST_GUARD = ImageGuard(at_rest=True)
+"""Images of the settled tip, each correction kept only if the end measures no worse than
+the open loop (docs/control.md)."""
 DEFAULT_GUARD = NO_GUARD
 """The image guard every trial uses unless told otherwise: none, since on the selection seeds
 (10, 11; MBKM at k = 8) the plan-miss guard cost 0.65 to 1.4 mm of mean error and still let
@@ -166,8 +183,8 @@ class TrialSample:
     """One control period (or settle check) of a trial, as the live view and records see it."""
 
     time_s: float
-    phase: str            # "initial", "move", "image", "restore", "approach", "stage",
-                          # "settle"
+    phase: str            # "initial", "move", "hold", "image", "restore", "approach",
+                          # "stage", "settle"
     p_cmd_kpa: tuple[float, ...] | None
     p_meas_kpa: tuple[float, ...]
     stage_mm: float
@@ -190,6 +207,7 @@ class TrialResult:
     replans: list[Plan] = field(default_factory=list)
     disturbances: list[np.ndarray] = field(default_factory=list)
     guard_fired_at: int | None = None        # the step whose image made the guard fire
+    restored: bool = False                   # the first plan ran again from rest
 
     @property
     def stable(self) -> bool:
@@ -271,7 +289,40 @@ def run_open_loop_trial(
         session.wait_s(period)
         record("move", u, predicted, None)
 
-    for k in range(steps):
+    def held(pose: Pose) -> None:  # a period of holding the last command, for the model too
+        applied.append(u_prev)
+        record("hold", None, None, pose)
+
+    def settled_pose() -> Pose:
+        return _wait_until_stable(session, period, max_settle_s, check_cancel, held)
+
+    restored, images_at_rest = False, guard.at_rest and imaging_budget > 0
+    if images_at_rest:
+        if stage_offset_mm:
+            raise ConfigError("images at rest are taken with the stage where the attempt "
+                              "began; an attempt with a stage offset images while moving")
+        for k, u_prev in enumerate(plan.pressures_kpa):
+            command(u_prev, plan.predicted_states[k + 1])
+        open_loop_mm = None
+        for _ in range(imaging_budget):
+            pose = settled_pose()
+            record("image", None, None, pose)
+            if open_loop_mm is None:  # what the open-loop twin ends at
+                open_loop_mm = target.position_error_mm(pose)
+            x_sim = controller.simulate(x_initial, np.array(applied), u_start)[-1]
+            bias = pose.as_array(n) - x_sim
+            disturbances.append(bias)
+            current = controller.plan(x_sim, _aim(controller, target, bias, x_sim), steps,
+                                      u_prev_kpa=u_prev)
+            replans.append(current)
+            for k, u_prev in enumerate(current.pressures_kpa):
+                command(u_prev, current.predicted_states[k + 1])
+        corrected_mm = target.position_error_mm(settled_pose())
+        restored = corrected_mm > open_loop_mm
+        if restored:
+            log.info("corrections at rest ended %.2f mm off against the open loop's %.2f mm; "
+                     "running the first plan again from rest", corrected_mm, open_loop_mm)
+    for k in range(0 if images_at_rest else steps):
         check_cancel()
         if k in image_at:
             pose = session.measure_pose()
@@ -291,10 +342,11 @@ def run_open_loop_trial(
             replans.append(current)
         u_prev = current.pressures_kpa[k - offset]
         command(u_prev, current.predicted_states[k - offset + 1])
-    if fired_at is not None:  # the open-loop twin's run: the first plan again, from rest
-        vented = np.zeros_like(u_start)
-        _wait_at_rest(session, vented, period, max_settle_s, check_cancel,
-                      lambda pose: record("restore", vented, None, pose))
+    if restored or fired_at is not None:  # the open-loop twin's run: the first plan, from rest
+        restored, vented = True, np.zeros_like(u_start)
+        session.set_pressures_kpa(vented)
+        _wait_until_stable(session, period, max_settle_s, check_cancel,
+                           lambda pose: record("restore", vented, None, pose))
         for k, u_prev in enumerate(plan.pressures_kpa):
             command(u_prev, plan.predicted_states[k + 1])
     final_kpa = u_prev
@@ -335,13 +387,13 @@ def run_open_loop_trial(
         replans=replans,
         disturbances=disturbances,
         guard_fired_at=fired_at,
+        restored=restored,
     )
 
 
-def _wait_at_rest(session: RigSession, vented_kpa: np.ndarray, period_s: float, max_s: float,
-                  check_cancel: Callable[[], None], seen: Callable[[Pose], None]) -> None:
-    """Vent the chambers and wait until the tip is stable at rest (at most `max_s`)."""
-    session.set_pressures_kpa(vented_kpa)
+def _wait_until_stable(session: RigSession, period_s: float, max_s: float,
+                       check_cancel: Callable[[], None], seen: Callable[[Pose], None]) -> Pose:
+    """Hold the commanded pressures until the tip is stable (at most `max_s`); its pose."""
     detector = StableDetector()
     started_s = session.now_s()
     while True:
@@ -350,7 +402,7 @@ def _wait_at_rest(session: RigSession, vented_kpa: np.ndarray, period_s: float, 
         pose = session.measure_pose()
         seen(pose)
         if detector.add(session.now_s(), pose) or session.now_s() - started_s >= max_s:
-            return
+            return pose
 
 
 def _aim(controller: Controller, target: Target, bias: np.ndarray, x: np.ndarray) -> Target:
@@ -378,6 +430,7 @@ def trial_summary(result: TrialResult) -> dict[str, Any]:
         "images_used": result.images_used,
         "disturbances_mm": [np.round(d, 3).tolist() for d in result.disturbances],
         "guard_fired_at": result.guard_fired_at,
+        "restored": result.restored,
         "clipped_steps": result.plan.clipped_steps,
         "fallback_steps": sum(bool(r.get("fallback")) for r in result.plan.solver_log),
     }

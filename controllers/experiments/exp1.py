@@ -118,7 +118,8 @@ def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir
                 if config.replay_twins and budget > 0:
                     twin = replay_open_loop(session, controller, item, config.approach)
                     item.extra.update(twin_error_mm=twin.error_mm,
-                                      guard_fired_at=item.result.guard_fired_at)
+                                      guard_fired_at=item.result.guard_fired_at,
+                                      restored=item.result.restored)
                 writer.write(item)
                 outcome.attempts.append(item)
                 if progress is not None:
@@ -172,15 +173,15 @@ def write_exp1_report(outcome: Exp1Outcome, out_dir: Path, config: Exp1Config,
 
 def format_twin_table(attempts: Sequence[Attempt]) -> str:
     """Per k and method: mean error, the twins' mean, the worst excess over the twin, and how
-    often the image guard fired."""
+    often the guard restored the open-loop plan."""
     lines = ["| k | method | n | AVG (mm) | twin AVG (mm) | worst excess over twin (mm) | "
-             "guard fired |", "| --- | --- | --- | --- | --- | --- | --- |"]
+             "restored |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for budget in dict.fromkeys(a.imaging_budget for a in attempts):
         for m in _methods([a for a in attempts if a.imaging_budget == budget]):
             mine = [a for a in attempts if a.imaging_budget == budget and a.method == m]
             err = np.array([a.result.error_mm for a in mine])
             twin = np.array([a.extra["twin_error_mm"] for a in mine])
-            fired = sum(a.result.guard_fired_at is not None for a in mine)
+            fired = sum(a.result.restored for a in mine)
             lines.append(f"| {budget} | {m} | {len(mine)} | {err.mean():.2f} | {twin.mean():.2f} "
                          f"| {float((err - twin).max()):+.2f} | {fired} |")
     return "\n".join(lines)

@@ -74,8 +74,13 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dither-swings", type=int, default=6,
                         help="control periods the dither takes")
     parser.add_argument("--guard", action=argparse.BooleanOptionalAction, default=None,
-                        help="the image guard (falls back to the open-loop plan when a "
-                             "re-plan misses its aim by more than 2 mm)")
+                        help="the image guard for images while moving (runs the open-loop "
+                             "plan again from rest when a re-plan misses its aim by more than "
+                             "2 mm)")
+    parser.add_argument("--images", choices=("moving", "rest"), default=None,
+                        help="take the images while the plan runs (the paper's) or of the "
+                             "settled tip, keeping the corrections only if the end measures "
+                             "no worse than the open loop (docs/control.md)")
     parser.add_argument("--plant-config", type=Path, default=None,
                         help="plant-config JSON for the simulated bench")
     parser.add_argument("--sim-link-timeout-s", type=float, default=0.5,
@@ -89,8 +94,9 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def chosen_setup(args: argparse.Namespace):
     """The named setup with the command line's single overrides."""
-    from controllers.control import NO_GUARD, PLAN_MISS_GUARD, Approach
+    from controllers.control import NO_GUARD, PLAN_MISS_GUARD, REST_GUARD, Approach
     from controllers.experiments.setups import setup_named
+    from hardware.errors import ConfigError
 
     setup = setup_named(args.setup)
     mpc = {k: v for k, v in (("horizon", args.mpc_horizon), ("eps", args.eps),
@@ -98,7 +104,15 @@ def chosen_setup(args: argparse.Namespace):
     train = {} if args.delays is None else {"delays": args.delays}
     approach = None if args.dither_kpa is None else Approach(args.dither_kpa,
                                                                args.dither_swings)
-    guard = None if args.guard is None else (PLAN_MISS_GUARD if args.guard else NO_GUARD)
+    if args.images == "rest":
+        if args.guard:
+            raise ConfigError("--guard belongs to images taken while moving; images at rest "
+                              "check their corrections by the outcome")
+        guard = REST_GUARD
+    elif args.images == "moving" or args.guard is not None:
+        guard = PLAN_MISS_GUARD if args.guard else NO_GUARD
+    else:
+        guard = None
     setup = setup.with_overrides(train=train, mpc=mpc, approach=approach, guard=guard)
     if args.preset is not None:
         setup = replace(setup, preset=args.preset)

@@ -12,6 +12,7 @@ from test_mpc import ToyLinearModel
 
 from controllers.control import (
     NO_GUARD,
+    REST_GUARD,
     Approach,
     ImageGuard,
     Plan,
@@ -282,6 +283,54 @@ def test_the_guard_fires_when_the_estimates_grow_and_leaves_a_good_loop_alone() 
     assert guard.estimates_grew([np.array([3.0, 0.0]), np.array([0.0, -3.6])])
     with pytest.raises(ConfigError, match="max_plan_miss_mm"):
         ImageGuard(max_plan_miss_mm=0.0)
+
+
+class WrongWayController(AimBlindController):
+    """Re-plans that vent: corrections that make every attempt worse."""
+
+    def plan(self, x0, target, steps, *, u_prev_kpa=None):
+        self.plans += 1
+        if self.plans == 1:
+            return self.inner.plan(x0, target, steps, u_prev_kpa=u_prev_kpa)
+        vented = np.zeros((steps, 2))
+        return Plan(vented, self.simulate(x0, vented, u_prev_kpa))
+
+
+def test_images_at_rest_cancel_a_gain_error_and_are_kept() -> None:
+    model = ToyLinearModel()
+    plant = ToyLinearModel(B=model.B * 1.25)
+    target = Target(20.0, 15.0)
+    open_loop = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30)
+    rig = FakeRig(plant)
+    result = run_open_loop_trial(rig, controller_for(model), target, 30, imaging_budget=3,
+                                 guard=REST_GUARD)
+    assert open_loop.error_mm > 2.0
+    assert result.images_used == 3 and len(result.replans) == 3 and not result.restored
+    images = [s for s in result.samples if s.phase == "image"]
+    assert len(images) == 3
+    assert target.position_error_mm(images[0].measured) == pytest.approx(open_loop.error_mm,
+                                                                        abs=0.05)
+    assert result.error_mm < 0.1 * open_loop.error_mm
+    assert any(s.phase == "hold" for s in result.samples)
+
+
+def test_images_at_rest_that_made_it_worse_end_on_the_open_loop_plan_again() -> None:
+    model = ToyLinearModel()
+    plant = ToyLinearModel(B=model.B * 1.25)
+    target = Target(20.0, 15.0)
+    open_loop = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30)
+    rig = FakeRig(plant)
+    result = run_open_loop_trial(rig, WrongWayController(model), target, 30, imaging_budget=2,
+                                 guard=REST_GUARD)
+    assert result.restored and result.guard_fired_at is None
+    np.testing.assert_allclose(rig.commands[-30:], open_loop.plan.pressures_kpa)
+    assert any(s.phase == "restore" for s in result.samples)
+    assert result.error_mm == pytest.approx(open_loop.error_mm, abs=0.05)
+    with pytest.raises(ConfigError, match="stage offset"):
+        run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30,
+                            imaging_budget=2, stage_offset_mm=5.0, guard=REST_GUARD)
+    with pytest.raises(ConfigError, match="outcome"):
+        ImageGuard(at_rest=True, max_plan_miss_mm=2.0)
 
 
 def test_a_dither_approach_ends_on_the_plans_final_pressure_within_the_rate() -> None:
