@@ -297,10 +297,7 @@ def run_open_loop_trial(
         return _wait_until_stable(session, period, max_settle_s, check_cancel, held)
 
     restored, images_at_rest = False, guard.at_rest and imaging_budget > 0
-    if images_at_rest:
-        if stage_offset_mm:
-            raise ConfigError("images at rest are taken with the stage where the attempt "
-                              "began; an attempt with a stage offset images while moving")
+    if images_at_rest:  # before any stage offset, as images while moving are
         for k, u_prev in enumerate(plan.pressures_kpa):
             command(u_prev, plan.predicted_states[k + 1])
         open_loop_mm = None

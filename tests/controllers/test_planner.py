@@ -326,9 +326,12 @@ def test_images_at_rest_that_made_it_worse_end_on_the_open_loop_plan_again() -> 
     np.testing.assert_allclose(rig.commands[-30:], open_loop.plan.pressures_kpa)
     assert any(s.phase == "restore" for s in result.samples)
     assert result.error_mm == pytest.approx(open_loop.error_mm, abs=0.05)
-    with pytest.raises(ConfigError, match="stage offset"):
-        run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30,
-                            imaging_budget=2, stage_offset_mm=5.0, guard=REST_GUARD)
+    staged = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30,
+                                 imaging_budget=2, stage_offset_mm=5.0, guard=REST_GUARD)
+    stage_moves = [i for i, s in enumerate(staged.samples) if s.phase == "stage"]
+    last_image = max(i for i, s in enumerate(staged.samples) if s.phase == "image")
+    assert stage_moves and min(stage_moves) > last_image  # images before the stage moves
+    assert staged.final_pose.x_mm == pytest.approx(target.x_mm + 5.0, abs=0.5)
     with pytest.raises(ConfigError, match="outcome"):
         ImageGuard(at_rest=True, max_plan_miss_mm=2.0)
 
