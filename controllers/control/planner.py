@@ -236,8 +236,14 @@ def run_open_loop_trial(
     max_settle_s: float = DEFAULT_MAX_SETTLE_S,
     approach: Approach = DEFAULT_APPROACH,
     guard: ImageGuard = DEFAULT_GUARD,
+    goal: Target | None = None,
 ) -> TrialResult:
     """Run one attempt of Algorithm 1 through `session` (which the caller has claimed).
+
+    `goal` (default `target`) is where images at rest correct toward and what their
+    keep-or-restore check measures against: an attempt aimed at the nearest reachable point
+    of a target outside the model's workspace passes the target itself, since the image
+    shows where the catheter really is and the model's reach is only its estimate.
 
     Raises UnreachableTargetError before anything moves when the target lies outside the
     model's workspace, and TrialCancelledError when `cancel` is set.
@@ -247,6 +253,7 @@ def run_open_loop_trial(
         raise ConfigError(f"the controller plans for a {controller.control_period_s} s period "
                           f"but the session runs at {period} s")
     n = controller.n_state
+    goal = goal or target
     detector = detector or StableDetector()
     samples: list[TrialSample] = []
 
@@ -305,16 +312,16 @@ def run_open_loop_trial(
             pose = settled_pose()
             record("image", None, None, pose)
             if open_loop_mm is None:  # what the open-loop twin ends at
-                open_loop_mm = target.position_error_mm(pose)
+                open_loop_mm = goal.position_error_mm(pose)
             x_sim = controller.simulate(x_initial, np.array(applied), u_start)[-1]
             bias = pose.as_array(n) - x_sim
             disturbances.append(bias)
-            current = controller.plan(x_sim, _aim(controller, target, bias, x_sim), steps,
+            current = controller.plan(x_sim, _aim(controller, goal, bias, x_sim), steps,
                                       u_prev_kpa=u_prev)
             replans.append(current)
             for k, u_prev in enumerate(current.pressures_kpa):
                 command(u_prev, current.predicted_states[k + 1])
-        corrected_mm = target.position_error_mm(settled_pose())
+        corrected_mm = goal.position_error_mm(settled_pose())
         restored = corrected_mm > open_loop_mm
         if restored:
             log.info("corrections at rest ended %.2f mm off against the open loop's %.2f mm; "

@@ -117,7 +117,8 @@ def attempt(session: RigSession, controller: Controller, target: Target, steps: 
     """Run one trial; a target outside the model's workspace is aimed at its nearest point.
 
     The refusal is the planner's contract; an experiment still owes the method a number, so
-    it aims where the model says it can get and scores against the real target.
+    it aims where the model says it can get and scores against the real target (which
+    images at rest correct toward).
     """
     aim, status = target, "ok"
     try:
@@ -131,7 +132,7 @@ def attempt(session: RigSession, controller: Controller, target: Target, steps: 
                  target_id, e.nearest)
         result = run_open_loop_trial(session, controller, aim, steps, imaging_budget,
                                      stage_offset_mm, on_sample=on_sample, approach=approach,
-                                     guard=guard)
+                                     guard=guard, goal=target)
     return Attempt(experiment, controller.method, target_id, index, target, imaging_budget,
                    status, scored_against(result, target), aim)
 

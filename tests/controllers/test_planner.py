@@ -312,6 +312,11 @@ def test_images_at_rest_cancel_a_gain_error_and_are_kept() -> None:
                                                                         abs=0.05)
     assert result.error_mm < 0.1 * open_loop.error_mm
     assert any(s.phase == "hold" for s in result.samples)
+    # aimed at a point short of the target (a retargeted attempt): the images correct toward
+    # the goal, the target itself
+    short = run_open_loop_trial(FakeRig(plant), controller_for(model), Target(16.0, 12.0), 30,
+                                imaging_budget=3, guard=REST_GUARD, goal=target)
+    assert target.position_error_mm(short.final_pose) < 0.1 * open_loop.error_mm
 
 
 def test_images_at_rest_that_made_it_worse_end_on_the_open_loop_plan_again() -> None:
