@@ -168,10 +168,12 @@ PLAN_MISS_GUARD = ImageGuard(max_plan_miss_mm=2.0)
 REST_GUARD = ImageGuard(at_rest=True)
 """Images of the settled tip, each correction kept only if the end measures no worse than
 the open loop (docs/control.md)."""
-DEFAULT_GUARD = NO_GUARD
-"""The image guard every trial uses unless told otherwise: none, since on the selection seeds
-(10, 11; MBKM at k = 8) the plan-miss guard cost 0.65 to 1.4 mm of mean error and still let
-attempts end over 3 mm worse than their open-loop twins (docs/results.md)."""
+DEFAULT_GUARD = REST_GUARD
+"""How every trial uses its images unless told otherwise: at rest, since on the selection
+seeds (10, 11; five methods, k = 2) they beat the images while moving for every model (NNKM
+0.11 against 0.24 to 0.28 mm) and no attempt ended more than 0.15 mm worse than its
+open-loop twin, where images while moving, guarded or not, left attempts up to 8 mm worse
+(docs/results.md)."""
 
 NO_APPROACH = Approach()
 DEFAULT_APPROACH = NO_APPROACH

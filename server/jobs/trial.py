@@ -47,10 +47,13 @@ def run_trial_job(ctx: JobContext) -> dict[str, Any]:
                                 "theta_deg": aim.theta_deg}})
         rig = ModelFrameRig(ctx.rig, frame)
 
+        # images at rest (the console's default) re-plan the whole horizon after each one
+        expected = steps * (1 + int(p["imaging_budget"]))
+
         def on_sample(sample: Any) -> None:
             recorder.sample(rig.sample_to_world(sample))
-            ctx.progress(min(recorder.seq / max(steps, 1), 0.99),
-                         f"step {recorder.seq} of about {steps}")
+            ctx.progress(min(recorder.seq / max(expected, 1), 0.99),
+                         f"step {recorder.seq} of about {expected}")
 
         try:
             result = ctx.toolkit.run_trial(rig, controller, aim, steps,

@@ -107,7 +107,7 @@ def test_images_during_the_motion_shrink_a_model_error() -> None:
     errors = {}
     for budget in (0, 2, 8):
         result = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30,
-                                     imaging_budget=budget)
+                                     imaging_budget=budget, guard=NO_GUARD)  # while moving
         assert result.images_used == budget
         assert sum(s.phase == "image" for s in result.samples) == budget
         errors[budget] = result.error_mm
@@ -120,7 +120,7 @@ def test_unlimited_images_run_closed_loop_every_step() -> None:
     model = ToyLinearModel()
     result = run_open_loop_trial(FakeRig(ToyLinearModel(B=model.B * 0.8)),
                                  controller_for(model), Target(20.0, 15.0), 12,
-                                 imaging_budget=100)
+                                 imaging_budget=100, guard=NO_GUARD)
     assert result.images_used == 11
     assert result.error_mm < 0.3
 

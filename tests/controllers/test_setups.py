@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from controllers.control import DEFAULT_APPROACH, DEFAULT_GUARD, NO_GUARD, PLAN_MISS_GUARD
+from controllers.control import (
+    DEFAULT_APPROACH,
+    DEFAULT_GUARD,
+    NO_GUARD,
+    PLAN_MISS_GUARD,
+    REST_GUARD,
+)
 from controllers.experiments.exp1 import Exp1Config
 from controllers.experiments.setups import SETUPS, setup_named
 from controllers.mpc import PAPER_MPC, MPCSettings
@@ -26,7 +32,7 @@ def test_the_console_runs_the_default_setup() -> None:
     # what measured best on the selection seeds (docs/results.md)
     assert resolve_config(default.preset).delays == 2
     assert MPCSettings().target == "equilibrium" and not MPCSettings().monotone
-    assert DEFAULT_GUARD == NO_GUARD and PLAN_MISS_GUARD.max_plan_miss_mm == 2.0
+    assert DEFAULT_GUARD == REST_GUARD and PLAN_MISS_GUARD.max_plan_miss_mm == 2.0
 
 
 def test_the_paper_setup_is_the_paper_faithful_one() -> None:
@@ -58,7 +64,12 @@ def test_the_experiment_command_line_picks_the_ensemble_and_the_guard() -> None:
     parser = argparse.ArgumentParser()
     register(parser)
     plain = chosen_setup(parser.parse_args(["exp1", "--dataset", "d"]))
-    assert plain.ensemble == 1 and plain.guard == NO_GUARD
+    assert plain.ensemble == 1 and plain.guard == REST_GUARD
     chosen = chosen_setup(parser.parse_args(["exp1", "--dataset", "d", "--ensemble", "3",
                                              "--guard"]))
     assert chosen.ensemble == 3 and chosen.guard == PLAN_MISS_GUARD
+    moving = chosen_setup(parser.parse_args(["exp1", "--dataset", "d", "--images", "moving"]))
+    assert moving.guard == NO_GUARD
+    with pytest.raises(ConfigError, match="--guard belongs"):
+        chosen_setup(parser.parse_args(["exp1", "--dataset", "d", "--images", "rest",
+                                        "--guard"]))
