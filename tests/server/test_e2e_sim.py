@@ -78,7 +78,11 @@ def test_a_trial_on_the_simulated_bench_lands_in_the_store(tmp_path):
         trial = client.get(f"{API}/trials/{job['result']['trial_id']}").json()
         assert trial["status"] == "succeeded" and trial["controller"] == "ssm"
         phases = [s["phase"] for s in trial["samples"]]
-        assert phases[0] == "initial" and phases.count("move") == 10 and "settle" in phases
+        assert phases[0] == "initial" and "settle" in phases
+        # the image at rest: the first plan, a hold, the image, the correction's horizon (and
+        # the first plan again if the correction measured worse)
+        assert phases.count("image") == 1 and "hold" in phases
+        assert phases.count("move") in (20, 30)
         assert trial["final_pose"] == trial["samples"][-1]["measured_pose"]
         assert np.isfinite(trial["position_error_mm"]) and trial["position_error_mm"] < 20.0
         assert trial["plant_config_hash"] and trial["provenance"]["rig"]
