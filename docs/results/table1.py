@@ -2,8 +2,9 @@
 
 Run: ``python docs/results/table1.py`` prints the rows; ``--plot PNG`` draws the plot.
 Folders: ``/tmp/acc/exp1-<setup>-<plant>-s<seed>`` (first round),
-``/tmp/acc3/exp1-<tag>-<plant>-s<seed>`` (second round) and ``/tmp/g4/exp1-eq-<plant>-s<seed>``
-(third round: one scale per unit in the equilibrium target), each with its attempts.csv.
+``/tmp/acc3/exp1-<tag>-<plant>-s<seed>`` (second round), ``/tmp/g4/exp1-eq-<plant>-s<seed>`` and
+``/tmp/g4/rest-<plant>-s<seed>`` (third round: one scale per unit in the equilibrium target;
+images at rest), each with its attempts.csv.
 """
 
 from __future__ import annotations
@@ -20,12 +21,13 @@ ROWS = (("/tmp/acc/exp1-paper", "paper", (0,)),
         ("/tmp/acc/exp1-default", "default, paper data, f43281f", (0, 2)),
         ("/tmp/acc3/exp1-cur", "default, paper data", (0, 2)),
         ("/tmp/acc3/exp1-3x", "default, paper3x data", (0, 2)),
-        ("/tmp/g4/exp1-eq", "default, paper3x data, one scale per unit", (0, 2)))
+        ("/tmp/g4/exp1-eq", "paper3x data, one scale per unit, images while moving", (0, 2)),
+        ("/tmp/g4/rest", "paper3x data, one scale per unit, images at rest", (2,)))
 PLOT = (("/tmp/acc/exp1-paper", 0, "paper setup, k=0"),
         ("/tmp/acc/exp1-default", 0, "default setup, paper data (f43281f), k=0"),
         ("/tmp/acc3/exp1-3x", 0, "default setup, paper3x data, k=0"),
-        ("/tmp/g4/exp1-eq", 0, "same, one scale per unit, k=0"),
-        ("/tmp/g4/exp1-eq", 2, "same, one scale per unit, k=2"))
+        ("/tmp/g4/exp1-eq", 0, "one scale per unit, k=0"),
+        ("/tmp/g4/rest", 2, "one scale per unit, images at rest, k=2"))
 
 
 def errors(folder: str, k: int) -> dict[str, np.ndarray] | None:
