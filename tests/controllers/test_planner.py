@@ -19,6 +19,7 @@ from controllers.control import (
     StableDetector,
     Target,
     TrialCancelledError,
+    TrialResult,
     Workspace,
     build_controller,
     imaging_steps,
@@ -239,15 +240,24 @@ class AimBlindController:
         self.plans += 1
         if self.plans == 1:
             return self.inner.plan(x0, target, steps, u_prev_kpa=u_prev_kpa)
-        held = np.repeat(np.asarray(u_prev_kpa, float)[None], steps, axis=0)
-        return Plan(held, self.simulate(x0, held, u_prev_kpa))
+        pressures = self.replan_pressures(np.asarray(u_prev_kpa, float), steps)
+        return Plan(pressures, self.simulate(x0, pressures, u_prev_kpa))
+
+    def replan_pressures(self, u_prev_kpa: np.ndarray, steps: int) -> np.ndarray:
+        return np.repeat(u_prev_kpa[None], steps, axis=0)
 
 
-def test_a_fired_guard_vents_and_runs_the_open_loop_plan_again_from_rest() -> None:
+def gain_error_case() -> tuple[ToyLinearModel, ToyLinearModel, Target, TrialResult]:
+    """A model, a plant that bends 25 % more, a target, and the open loop's result there."""
     model = ToyLinearModel()
     plant = ToyLinearModel(B=model.B * 1.25)
     target = Target(20.0, 15.0)
-    open_loop = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30)
+    return model, plant, target, run_open_loop_trial(FakeRig(plant), controller_for(model),
+                                                     target, 30)
+
+
+def test_a_fired_guard_vents_and_runs_the_open_loop_plan_again_from_rest() -> None:
+    model, plant, target, open_loop = gain_error_case()
     rig = FakeRig(plant)
     guarded = run_open_loop_trial(rig, AimBlindController(model), target, 30, imaging_budget=8,
                                   guard=ImageGuard(max_plan_miss_mm=2.0))
@@ -288,19 +298,12 @@ def test_the_guard_fires_when_the_estimates_grow_and_leaves_a_good_loop_alone() 
 class WrongWayController(AimBlindController):
     """Re-plans that vent: corrections that make every attempt worse."""
 
-    def plan(self, x0, target, steps, *, u_prev_kpa=None):
-        self.plans += 1
-        if self.plans == 1:
-            return self.inner.plan(x0, target, steps, u_prev_kpa=u_prev_kpa)
-        vented = np.zeros((steps, 2))
-        return Plan(vented, self.simulate(x0, vented, u_prev_kpa))
+    def replan_pressures(self, u_prev_kpa: np.ndarray, steps: int) -> np.ndarray:
+        return np.zeros((steps, 2))
 
 
 def test_images_at_rest_cancel_a_gain_error_and_are_kept() -> None:
-    model = ToyLinearModel()
-    plant = ToyLinearModel(B=model.B * 1.25)
-    target = Target(20.0, 15.0)
-    open_loop = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30)
+    model, plant, target, open_loop = gain_error_case()
     rig = FakeRig(plant)
     result = run_open_loop_trial(rig, controller_for(model), target, 30, imaging_budget=3,
                                  guard=REST_GUARD)
@@ -320,10 +323,7 @@ def test_images_at_rest_cancel_a_gain_error_and_are_kept() -> None:
 
 
 def test_images_at_rest_that_made_it_worse_end_on_the_open_loop_plan_again() -> None:
-    model = ToyLinearModel()
-    plant = ToyLinearModel(B=model.B * 1.25)
-    target = Target(20.0, 15.0)
-    open_loop = run_open_loop_trial(FakeRig(plant), controller_for(model), target, 30)
+    model, plant, target, open_loop = gain_error_case()
     rig = FakeRig(plant)
     result = run_open_loop_trial(rig, WrongWayController(model), target, 30, imaging_budget=2,
                                  guard=REST_GUARD)
