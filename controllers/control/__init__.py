@@ -8,16 +8,18 @@ from controllers.control.controller import (
     build_controller,
 )
 from controllers.control.dls import DLSController, dls_step
-from controllers.control.mpc_controller import MPCController
-from controllers.control.planner import (
-    DEFAULT_APPROACH,
+from controllers.control.image_guard import (
     DEFAULT_GUARD,
-    NO_APPROACH,
     NO_GUARD,
     PLAN_MISS_GUARD,
     REST_GUARD,
-    Approach,
     ImageGuard,
+)
+from controllers.control.mpc_controller import MPCController
+from controllers.control.planner import (
+    DEFAULT_APPROACH,
+    NO_APPROACH,
+    Approach,
     TrialCancelledError,
     TrialResult,
     TrialSample,
