@@ -312,10 +312,12 @@ class FakeController:
 
 @dataclass
 class FakeToolkit:
-    """Build a Toolkit of fakes; `hold` pauses every trial at step `hold_at` until set."""
+    """Build a Toolkit of fakes; `hold` pauses every trial at step `hold_at` until set (or,
+    with `release_on_cancel`, until the trial is cancelled)."""
 
     hold: threading.Event | None = None
     hold_at: int = 1
+    release_on_cancel: bool = True
     reached: threading.Event = field(default_factory=threading.Event)
     trained: list[tuple[str, str]] = field(default_factory=list)
 
@@ -334,7 +336,7 @@ class FakeToolkit:
             if self.hold is not None and k == self.hold_at:
                 self.reached.set()
                 deadline = time.monotonic() + WAIT_S
-                while not (self.hold.wait(0.01) or cancel.is_set()
+                while not (self.hold.wait(0.01) or (self.release_on_cancel and cancel.is_set())
                            or time.monotonic() > deadline):
                     pass
             p = final * k / steps

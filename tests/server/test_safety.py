@@ -166,6 +166,9 @@ def test_health_reports_commanded_targets_vent_and_latch_beside_the_pressures(he
 
 
 def test_reset_with_nothing_latched_says_so_even_while_a_job_runs(held):
+    # the job stays "still stopping" until released: otherwise it could see its cancel and
+    # end before the reset below arrived (it did in one full run of three today)
+    held.fakes.release_on_cancel = False
     running = held.start_held()
     r = held.post(f"{API}/estop/reset")
     assert r.status_code == 409
