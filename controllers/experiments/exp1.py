@@ -117,9 +117,7 @@ def run_exp1(session: RigSession, controllers: Mapping[str, Controller], out_dir
                                approach=config.approach, guard=config.guard)
                 if config.replay_twins and budget > 0:
                     twin = replay_open_loop(session, controller, item, config.approach)
-                    item.extra.update(twin_error_mm=twin.error_mm,
-                                      guard_fired_at=item.result.guard_fired_at,
-                                      restored=item.result.restored)
+                    item.extra["twin_error_mm"] = twin.error_mm
                 writer.write(item)
                 outcome.attempts.append(item)
                 if progress is not None:
